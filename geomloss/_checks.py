@@ -1,0 +1,152 @@
+"""Input checks shared by every module.
+
+Every public function validates its tensors here so that a wrong shape, dtype, device or a
+non-finite value raises one kind of message everywhere::
+
+    ValueError: K: expected shape (..., 3, 3), got (4, 3)
+
+The argument's name always comes first, then what was expected, then what was received.
+Checks are cheap (shape and dtype comparisons); the finiteness check is optional because it
+needs a device-to-host synchronisation, and hot paths call it only with ``finite=False``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+__all__ = [
+    "check_tensor",
+    "check_same",
+    "check_floating",
+    "check_choice",
+    "check_positive",
+    "flatten_batch",
+]
+
+# A shape spec is a sequence of ints (exact size), None (any size), or strings (named sizes that
+# must agree across one call, e.g. "B", "H", "W"). A leading "..." admits any leading batch dims.
+ShapeSpec = Sequence[int | str | None]
+
+
+def _format_spec(spec: ShapeSpec) -> str:
+    parts = []
+    for s in spec:
+        parts.append("any" if s is None else str(s))
+    return "(" + ", ".join(parts) + (",)" if len(parts) == 1 else ")")
+
+
+def check_floating(x: torch.Tensor, name: str) -> None:
+    """Raise ``TypeError`` unless ``x`` is a floating-point tensor."""
+    if not isinstance(x, torch.Tensor):
+        raise TypeError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
+    if not x.is_floating_point():
+        raise TypeError(f"{name}: expected a floating-point tensor, got dtype {x.dtype}")
+
+
+def check_tensor(
+    x: object,
+    name: str,
+    shape: ShapeSpec | None = None,
+    *,
+    floating: bool = True,
+    dtype: torch.dtype | None = None,
+    like: torch.Tensor | None = None,
+    finite: bool = False,
+    sizes: dict[str, int] | None = None,
+) -> torch.Tensor:
+    """Validate one tensor argument and return it unchanged.
+
+    Args:
+        x: the argument.
+        name: the argument's name, used first in every message.
+        shape: expected shape; ``"..."`` as the first entry admits any leading dims, ``None``
+            admits any size, a string names a size that must agree across calls sharing ``sizes``.
+        floating: require a floating-point dtype.
+        dtype: require exactly this dtype.
+        like: require the same dtype and device as this tensor.
+        finite: require all values finite (forces a host sync; off by default).
+        sizes: a dict filled with the named sizes seen so far (shared across one call's checks).
+
+    Raises:
+        TypeError: not a tensor, or wrong dtype.
+        ValueError: wrong shape, device or non-finite values.
+    """
+    if not isinstance(x, torch.Tensor):
+        raise TypeError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
+    if floating and not x.is_floating_point():
+        raise TypeError(f"{name}: expected a floating-point tensor, got dtype {x.dtype}")
+    if dtype is not None and x.dtype != dtype:
+        raise TypeError(f"{name}: expected dtype {dtype}, got {x.dtype}")
+    if like is not None:
+        if floating and like.is_floating_point() and x.dtype != like.dtype:
+            raise TypeError(f"{name}: expected dtype {like.dtype} (as the other inputs), got {x.dtype}")
+        if x.device != like.device:
+            raise ValueError(
+                f"{name}: expected device {like.device} (as the other inputs), got {x.device}"
+            )
+    if shape is not None:
+        spec = list(shape)
+        batch = bool(spec) and spec[0] == "..."
+        if batch:
+            spec = spec[1:]
+        got = tuple(x.shape)
+        ok = len(got) >= len(spec) if batch else len(got) == len(spec)
+        if ok:
+            tail = got[len(got) - len(spec) :] if spec else ()
+            for want, have in zip(spec, tail, strict=True):
+                if want is None:
+                    continue
+                if isinstance(want, str):
+                    if sizes is not None:
+                        if want in sizes and sizes[want] != have:
+                            ok = False
+                            break
+                        sizes.setdefault(want, have)
+                    continue
+                if want != have:
+                    ok = False
+                    break
+        if not ok:
+            shown = ("...",) * batch + tuple(spec)
+            hint = ""
+            if sizes:
+                hint = " with " + ", ".join(f"{k}={v}" for k, v in sizes.items())
+            raise ValueError(f"{name}: expected shape {_format_spec(shown)}{hint}, got {got}")
+    if finite and x.is_floating_point() and not bool(torch.isfinite(x).all()):
+        raise ValueError(f"{name}: expected finite values, got NaN or Inf")
+    return x
+
+
+def check_same(a: torch.Tensor, a_name: str, b: torch.Tensor, b_name: str) -> None:
+    """Raise unless ``a`` and ``b`` share dtype and device (the messages name both)."""
+    if a.dtype != b.dtype:
+        raise TypeError(f"{b_name}: expected dtype {a.dtype} (as {a_name}), got {b.dtype}")
+    if a.device != b.device:
+        raise ValueError(f"{b_name}: expected device {a.device} (as {a_name}), got {b.device}")
+
+
+def check_choice(value: object, name: str, choices: Sequence[object]) -> None:
+    """Raise ``ValueError`` unless ``value`` is one of ``choices``."""
+    if value not in choices:
+        options = ", ".join(repr(c) for c in choices)
+        raise ValueError(f"{name}: expected one of {options}, got {value!r}")
+
+
+def check_positive(value: float, name: str, *, strict: bool = True) -> None:
+    """Raise ``ValueError`` unless the Python number ``value`` is (strictly) positive."""
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        raise TypeError(f"{name}: expected a number, got {type(value).__name__}")
+    if (strict and not value > 0) or (not strict and not value >= 0):
+        raise ValueError(f"{name}: expected a {'positive' if strict else 'non-negative'} value, got {value}")
+
+
+def flatten_batch(x: torch.Tensor, event_dims: int) -> tuple[torch.Tensor, torch.Size]:
+    """Flatten all leading dims of ``x`` into one, keeping the last ``event_dims`` dims.
+
+    Returns the ``(N, *event)`` tensor and the batch shape to restore with
+    ``y.reshape(batch_shape + y.shape[1:])``.
+    """
+    batch_shape = x.shape[: x.dim() - event_dims]
+    return x.reshape((-1,) + tuple(x.shape[x.dim() - event_dims :])), batch_shape
