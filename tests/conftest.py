@@ -31,7 +31,12 @@ settings.register_profile(
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
-torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+# Under pytest-xdist every worker gets one thread, so that two workers on a 2-core machine do
+# not oversubscribe it; a plain run uses up to two.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    torch.set_num_threads(1)
+else:
+    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
 
 # Absolute / relative tolerances keyed by dtype, as kornia's tests do.
 TOLERANCES = {
