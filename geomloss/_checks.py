@@ -81,7 +81,9 @@ def check_tensor(
         raise TypeError(f"{name}: expected dtype {dtype}, got {x.dtype}")
     if like is not None:
         if floating and like.is_floating_point() and x.dtype != like.dtype:
-            raise TypeError(f"{name}: expected dtype {like.dtype} (as the other inputs), got {x.dtype}")
+            raise TypeError(
+                f"{name}: expected dtype {like.dtype} (as the other inputs), got {x.dtype}"
+            )
         if x.device != like.device:
             raise ValueError(
                 f"{name}: expected device {like.device} (as the other inputs), got {x.device}"
@@ -139,7 +141,8 @@ def check_positive(value: float, name: str, *, strict: bool = True) -> None:
     if not isinstance(value, int | float) or isinstance(value, bool):
         raise TypeError(f"{name}: expected a number, got {type(value).__name__}")
     if (strict and not value > 0) or (not strict and not value >= 0):
-        raise ValueError(f"{name}: expected a {'positive' if strict else 'non-negative'} value, got {value}")
+        kind = "positive" if strict else "non-negative"
+        raise ValueError(f"{name}: expected a {kind} value, got {value}")
 
 
 def flatten_batch(x: torch.Tensor, event_dims: int) -> tuple[torch.Tensor, torch.Size]:
