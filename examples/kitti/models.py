@@ -1,0 +1,273 @@
+"""Depth and pose networks of the paper's KITTI experiments.
+
+* :class:`DepthNet` -- a torchvision ResNet encoder (ResNet-50 as in the paper, ResNet-18 for
+  small runs) and a monodepth2-style multi-scale disparity decoder. The sigmoid disparity of
+  every scale is mapped to depth through ``[min_depth, max_depth]`` (:func:`disp_to_depth`).
+* :class:`PoseNet` -- the SfMLearner / paper pose CNN: the three frames of a snippet stacked on
+  the channel axis, 7 stride-2 convolutions whose feature maps halve and whose channels double,
+  a 1x1 convolution to 6 numbers per source frame, a global average and a 0.01 output scale.
+  It returns ``T_12`` and ``T_32`` (target frame 2 into frames 1 and 3, the paper's
+  ``T_{2->1}`` and ``T_{2->3}``) through :func:`geomloss.se3.pose_vec_to_matrix`.
+* :class:`SfMModel` -- both networks in one module (one ``DistributedDataParallel`` wrapper),
+  mapping a snippet batch ``(B, 3, 3, H, W)`` to per-scale depths ``(B, 3, 1, h, w)`` and poses.
+
+ImageNet weights are used only when they already sit in the local torch hub cache
+(``torch.hub.get_dir()/checkpoints``); nothing is ever downloaded.
+"""
+
+from __future__ import annotations
+
+import os
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from geomloss.se3 import pose_vec_to_matrix
+
+__all__ = [
+    "DepthNet",
+    "PoseNet",
+    "SfMModel",
+    "build_model",
+    "cached_imagenet_weights",
+    "disp_to_depth",
+]
+
+# ImageNet statistics: torchvision's encoders were trained on inputs normalised this way.
+_MEAN = (0.485, 0.456, 0.406)
+_STD = (0.229, 0.224, 0.225)
+
+# Paper: "feature maps halve and channels double each layer"; SfMLearner caps them at 256.
+PAPER_POSE_CHANNELS = (16, 32, 64, 128, 256, 512, 1024)
+SFMLEARNER_POSE_CHANNELS = (16, 32, 64, 128, 256, 256, 256)
+
+
+def disp_to_depth(
+    disp: torch.Tensor, min_depth: float = 0.1, max_depth: float = 100.0
+) -> torch.Tensor:
+    """Map a sigmoid disparity in ``[0, 1]`` to depth in ``[min_depth, max_depth]``.
+
+    ``depth = 1 / (1/max_depth + (1/min_depth - 1/max_depth) * disp)`` (monodepth2).
+
+    Example:
+        >>> disp_to_depth(torch.tensor([0.0, 1.0]), 0.1, 100.0)
+        tensor([100.0000,   0.1000])
+    """
+    min_disp, max_disp = 1.0 / max_depth, 1.0 / min_depth
+    return 1.0 / (min_disp + (max_disp - min_disp) * disp)
+
+
+def cached_imagenet_weights(num_layers: int) -> str | None:
+    """Path of torchvision's ImageNet ResNet weights if already in the hub cache, else ``None``."""
+    import torchvision.models as tvm
+
+    weights = {18: tvm.ResNet18_Weights, 34: tvm.ResNet34_Weights, 50: tvm.ResNet50_Weights}[
+        num_layers
+    ].IMAGENET1K_V1
+    path = os.path.join(torch.hub.get_dir(), "checkpoints", os.path.basename(weights.url))
+    return path if os.path.isfile(path) else None
+
+
+def _resnet(num_layers: int, pretrained: bool) -> nn.Module:
+    import torchvision.models as tvm
+
+    if num_layers not in (18, 34, 50):
+        raise ValueError(f"num_layers: expected 18, 34 or 50, got {num_layers}")
+    net = {18: tvm.resnet18, 34: tvm.resnet34, 50: tvm.resnet50}[num_layers](weights=None)
+    if pretrained:
+        path = cached_imagenet_weights(num_layers)
+        if path is None:
+            # Never download: the machines this runs on may have no internet, and a silent
+            # download would make two runs of the same command differ.
+            raise FileNotFoundError(
+                f"pretrained: ImageNet weights for resnet{num_layers} are not in the torch hub "
+                f"cache ({torch.hub.get_dir()}/checkpoints); place them there or train from scratch"
+            )
+        net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    return net
+
+
+class _ConvBlock(nn.Module):
+    """3x3 reflection-padded convolution + ELU (monodepth2's decoder block)."""
+
+    def __init__(self, cin: int, cout: int, act: bool = True) -> None:
+        super().__init__()
+        self.pad = nn.ReflectionPad2d(1)
+        self.conv = nn.Conv2d(cin, cout, 3)
+        self.act = nn.ELU(inplace=True) if act else nn.Identity()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.act(self.conv(self.pad(x)))
+
+
+class DepthNet(nn.Module):
+    """ResNet encoder + multi-scale disparity decoder; returns depths, finest scale first.
+
+    Args:
+        num_layers: ResNet depth (18, 34 or 50; the paper uses 50).
+        pretrained: load ImageNet weights from the local torch hub cache (never downloads;
+            raises ``FileNotFoundError`` if they are absent).
+        num_scales: number of output scales (1..4); scale ``s`` has resolution ``H/2^s``.
+        min_depth, max_depth: the depth range the sigmoid disparity maps to.
+
+    Input ``(B, 3, H, W)`` images in ``[0, 1]`` with ``H, W`` multiples of 8; output a list of
+    ``num_scales`` depth maps ``(B, 1, H/2^s, W/2^s)``. :meth:`forward_disp` returns the sigmoid
+    disparities instead.
+
+    Example:
+        >>> net = DepthNet(18, num_scales=2)
+        >>> [tuple(d.shape) for d in net(torch.rand(1, 3, 64, 96))]
+        [(1, 1, 64, 96), (1, 1, 32, 48)]
+    """
+
+    def __init__(
+        self,
+        num_layers: int = 18,
+        pretrained: bool = False,
+        num_scales: int = 4,
+        min_depth: float = 0.1,
+        max_depth: float = 100.0,
+    ) -> None:
+        super().__init__()
+        if not 1 <= num_scales <= 4:
+            raise ValueError(f"num_scales: expected 1..4, got {num_scales}")
+        self.num_scales, self.min_depth, self.max_depth = num_scales, min_depth, max_depth
+        self.encoder = _resnet(num_layers, pretrained)
+        del self.encoder.fc  # unused; DDP would otherwise complain about parameters without grad
+        enc = [64, 64, 128, 256, 512] if num_layers < 50 else [64, 256, 512, 1024, 2048]
+        dec = [16, 32, 64, 128, 256]
+        self.upconv = nn.ModuleList()
+        for i in range(5):
+            cin = enc[-1] if i == 4 else dec[i + 1]
+            skip = enc[i - 1] if i > 0 else 0
+            blocks = [_ConvBlock(cin, dec[i]), _ConvBlock(dec[i] + skip, dec[i])]
+            self.upconv.append(nn.ModuleList(blocks))
+        self.dispconv = nn.ModuleList(_ConvBlock(dec[s], 1, act=False) for s in range(num_scales))
+        self.register_buffer("mean", torch.tensor(_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(_STD).view(1, 3, 1, 1), persistent=False)
+
+    def _features(self, x: torch.Tensor) -> list[torch.Tensor]:
+        e = self.encoder
+        x = (x - self.mean) / self.std
+        f0 = e.relu(e.bn1(e.conv1(x)))  # H/2
+        f1 = e.layer1(e.maxpool(f0))  # H/4
+        f2 = e.layer2(f1)  # H/8
+        f3 = e.layer3(f2)  # H/16
+        f4 = e.layer4(f3)  # H/32
+        return [f0, f1, f2, f3, f4]
+
+    def forward_disp(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """Sigmoid disparities in ``[0, 1]``, a list over scales (finest first)."""
+        if images.ndim != 4 or images.shape[1] != 3:
+            raise ValueError(f"images: expected shape (B, 3, H, W), got {tuple(images.shape)}")
+        H, W = images.shape[-2:]
+        if H % 8 or W % 8:
+            raise ValueError(f"images: expected H and W multiples of 8, got {H}x{W}")
+        feats = self._features(images)
+        x = feats[-1]
+        disps: list[torch.Tensor] = [images] * self.num_scales
+        for i in range(4, -1, -1):
+            x = self.upconv[i][0](x)
+            # Upsample to the skip connection's size rather than by exactly 2, so that widths
+            # such as 208 (not a multiple of 32) work: the encoder rounds sizes up.
+            size = feats[i - 1].shape[-2:] if i > 0 else (H, W)
+            x = F.interpolate(x, size=size, mode="nearest")
+            if i > 0:
+                x = torch.cat([x, feats[i - 1]], dim=1)
+            x = self.upconv[i][1](x)
+            if i < self.num_scales:
+                disps[i] = torch.sigmoid(self.dispconv[i](x))
+        return disps
+
+    def forward(self, images: torch.Tensor) -> list[torch.Tensor]:
+        return [disp_to_depth(d, self.min_depth, self.max_depth) for d in self.forward_disp(images)]
+
+
+class PoseNet(nn.Module):
+    """The paper's pose CNN: 3 stacked frames -> ``T_12, T_32`` (target frame 2 = the middle).
+
+    Args:
+        channels: the 7 convolutions' output channels (default the paper's doubling 16..1024;
+            ``SFMLEARNER_POSE_CHANNELS`` caps them at 256 as SfMLearner does).
+        rotation: how the 3 rotation numbers are read, ``"axis_angle"`` or ``"euler"``.
+        scale: output scaling (0.01 as in SfMLearner) so that training starts near identity.
+
+    Example:
+        >>> T_12, T_32 = PoseNet()(torch.rand(2, 3, 3, 64, 96))
+        >>> tuple(T_12.shape), tuple(T_32.shape)
+        ((2, 4, 4), (2, 4, 4))
+    """
+
+    def __init__(
+        self,
+        channels: tuple[int, ...] = PAPER_POSE_CHANNELS,
+        rotation: str = "axis_angle",
+        scale: float = 0.01,
+    ) -> None:
+        super().__init__()
+        if len(channels) != 7:
+            raise ValueError(f"channels: expected 7 values, got {len(channels)}")
+        kernels = (7, 5, 3, 3, 3, 3, 3)
+        layers: list[nn.Module] = []
+        cin = 9
+        for k, c in zip(kernels, channels, strict=True):
+            layers += [nn.Conv2d(cin, c, k, stride=2, padding=k // 2), nn.ReLU(inplace=True)]
+            cin = c
+        self.convs = nn.Sequential(*layers)
+        self.pose_pred = nn.Conv2d(cin, 12, 1)
+        self.rotation, self.scale = rotation, scale
+
+    def pose_vectors(self, images: torch.Tensor) -> torch.Tensor:
+        """``(B, 2, 6)`` pose vectors ``[tx, ty, tz, r1, r2, r3]`` for sources 1 and 3."""
+        if images.ndim != 5 or images.shape[1:3] != (3, 3):
+            raise ValueError(
+                f"images: expected shape (B, 3, 3, H, W), got {tuple(images.shape)}"
+            )
+        x = (images.flatten(1, 2) - 0.45) / 0.225
+        out = self.pose_pred(self.convs(x)).mean(dim=(2, 3))
+        return self.scale * out.view(-1, 2, 6)
+
+    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        T = pose_vec_to_matrix(self.pose_vectors(images), rotation=self.rotation)
+        return T[:, 0], T[:, 1]
+
+
+class SfMModel(nn.Module):
+    """Depth and pose networks together: snippets ``(B, 3, 3, H, W)`` -> depths and poses.
+
+    ``forward`` returns ``(depths, T_12, T_32)`` where ``depths`` is a list over scales of
+    ``(B, 3, 1, H/2^s, W/2^s)`` (all three frames, the layout :func:`geomloss.objective.
+    snippet_losses` takes), ``T_12`` and ``T_32`` are ``(B, 4, 4)``.
+    """
+
+    def __init__(self, depth: DepthNet, pose: PoseNet) -> None:
+        super().__init__()
+        self.depth, self.pose = depth, pose
+
+    def forward(
+        self, images: torch.Tensor
+    ) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor]:
+        B = images.shape[0]
+        depths = [d.unflatten(0, (B, 3)) for d in self.depth(images.flatten(0, 1))]
+        T_12, T_32 = self.pose(images)
+        return depths, T_12, T_32
+
+
+def build_model(
+    num_layers: int = 18,
+    pretrained: bool = False,
+    num_scales: int = 4,
+    pose_channels: str = "paper",
+    rotation: str = "axis_angle",
+    min_depth: float = 0.1,
+    max_depth: float = 100.0,
+) -> SfMModel:
+    """The :class:`SfMModel` of a training run's settings (what checkpoints store)."""
+    channels = {"paper": PAPER_POSE_CHANNELS, "sfmlearner": SFMLEARNER_POSE_CHANNELS}
+    if pose_channels not in channels:
+        raise ValueError(f"pose_channels: expected 'paper' or 'sfmlearner', got {pose_channels!r}")
+    return SfMModel(
+        DepthNet(num_layers, pretrained, num_scales, min_depth, max_depth),
+        PoseNet(channels[pose_channels], rotation),
+    )
