@@ -1,0 +1,257 @@
+"""Photometric terms of the paper: SSIM, the per-pixel photometric error, edge-aware smoothness.
+
+Paper: Shen et al., *Self-Supervised Learning of Depth and Motion Under Photometric
+Inconsistency*, ICCV-W 2019, Eqs. 2–5. The printed SSIM denominator (``μx²μy²`` and ``σx + σy``)
+has typos; this module implements the standard SSIM of Wang et al. (2004), see DESIGN §4.2.
+
+All functions take images ``(B, C, H, W)`` with values in ``[0, 1]`` (the SSIM constants
+``c1 = 0.01²`` and ``c2 = 0.03²`` assume a dynamic range of 1), in float32 or float64.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from geomloss._checks import check_choice, check_tensor
+
+__all__ = ["ssim", "photometric_error", "smoothness_loss", "masked_mean"]
+
+C1 = 0.01**2
+C2 = 0.03**2
+
+
+def _check_mask(
+    mask: object, name: str, like: torch.Tensor, sizes: dict[str, int], channels: int = 1
+) -> torch.Tensor:
+    """Validate a ``bool`` or ``{0, 1}`` float mask of shape ``(B, 1, H, W)`` (or ``(B, C, H, W)``).
+
+    Returns it as a tensor of ``like``'s dtype (weights). Values are not inspected (that would
+    need a host sync).
+    """
+    check_tensor(mask, name, floating=False)
+    assert isinstance(mask, torch.Tensor)
+    if mask.dtype != torch.bool and not mask.is_floating_point():
+        raise TypeError(f"{name}: expected a bool or floating-point mask, got dtype {mask.dtype}")
+    if mask.dim() != 4 or mask.shape[1] not in (1, channels):
+        want = "(B, 1, H, W)" if channels == 1 else f"(B, 1 or {channels}, H, W)"
+        raise ValueError(f"{name}: expected shape {want}, got {tuple(mask.shape)}")
+    check_tensor(mask, name, ("B", None, "H", "W"), floating=False, sizes=sizes)
+    if mask.device != like.device:
+        raise ValueError(
+            f"{name}: expected device {like.device} (as the other inputs), got {mask.device}"
+        )
+    return mask.to(like.dtype)
+
+
+def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Tensor:
+    r"""Structural similarity map on 3×3 box windows (paper Eq. 3, with the typos corrected).
+
+    .. math::
+
+        \mathrm{SSIM}(x, y) = \frac{(2\mu_x\mu_y + c_1)(2\sigma_{xy} + c_2)}
+                                   {(\mu_x^2 + \mu_y^2 + c_1)(\sigma_x^2 + \sigma_y^2 + c_2)},
+        \qquad c_1 = 0.01^2,\ c_2 = 0.03^2,
+
+    with means, variances and the covariance taken over each 3×3 window with equal weights
+    (``σ² = E[x²] − μ²``). This returns the *similarity* (1 for identical windows); the loss
+    ``clamp((1 − SSIM)/2, 0, 1)`` is applied inside :func:`photometric_error`. The paper prints
+    ``μx²μy²`` and ``σx + σy`` in the denominator: with those SSIM(x, x) ≠ 1, so they are typos.
+
+    The five moments are computed by a single ``avg_pool2d`` call on the stacked channels
+    ``[x, y, x², y², xy]``.
+
+    Args:
+        x: image ``(B, C, H, W)``, values in ``[0, 1]``.
+        y: image ``(B, C, H, W)``, same dtype and device.
+        padding: ``"reflect"`` (default, monodepth2) pads one pixel by reflection and keeps
+            ``(H, W)`` (needs ``H, W ≥ 2``); ``"valid"`` (the authors' TensorFlow code) keeps only
+            the windows that fit, ``(H − 2, W − 2)`` (needs ``H, W ≥ 3``).
+
+    Returns:
+        the SSIM map ``(B, C, H, W)``, or ``(B, C, H − 2, W − 2)`` for ``"valid"``.
+
+    Example:
+        >>> x = torch.rand(2, 3, 8, 10)
+        >>> ssim(x, x).allclose(torch.ones(2, 3, 8, 10))
+        True
+        >>> ssim(x, torch.rand(2, 3, 8, 10), padding="valid").shape
+        torch.Size([2, 3, 6, 8])
+    """
+    sizes: dict[str, int] = {}
+    check_tensor(x, "x", ("B", "C", "H", "W"), sizes=sizes)
+    check_tensor(y, "y", ("B", "C", "H", "W"), like=x, sizes=sizes)
+    check_choice(padding, "padding", ("reflect", "valid"))
+    need = 2 if padding == "reflect" else 3
+    if min(x.shape[-2:]) < need:
+        raise ValueError(
+            f"x: padding={padding!r} needs H, W >= {need}, got shape {tuple(x.shape)}"
+        )
+    c = x.shape[1]
+    xy = torch.cat([x, y], dim=1)
+    if padding == "reflect":
+        # Pad the two images once; squares and products of reflected pixels are the reflected
+        # squares and products, so the moments need no second padding.
+        xy = F.pad(xy, (1, 1, 1, 1), mode="reflect")
+    stats = F.avg_pool2d(torch.cat([xy, xy * xy, xy[:, :c] * xy[:, c:]], dim=1), 3, stride=1)
+    mu_x, mu_y, e_xx, e_yy, e_xy = stats.split(c, dim=1)
+    mu_xx, mu_yy, mu_xy = mu_x * mu_x, mu_y * mu_y, mu_x * mu_y
+    # The denominator is ≥ c1·(c2 − rounding) > 0 for images in [0, 1]: E[x²] − μ² can only go
+    # negative by rounding (~1e-7 in float32), far below c2 = 9e-4, so no division by zero.
+    num = (2 * mu_xy + C1) * (2 * (e_xy - mu_xy) + C2)
+    den = (mu_xx + mu_yy + C1) * ((e_xx - mu_xx) + (e_yy - mu_yy) + C2)
+    return num / den
+
+
+def photometric_error(
+    target: torch.Tensor,
+    synthesized: torch.Tensor,
+    alpha: float = 0.15,
+    padding: str = "reflect",
+) -> torch.Tensor:
+    r"""Per-pixel photometric error: weighted L1 and SSIM dissimilarity (paper Eqs. 2, 3, 5).
+
+    .. math::
+
+        e(p) = \alpha \,\frac{1}{C}\sum_c |\tilde I_c(p) - I_c(p)|
+             + (1 - \alpha)\,\frac{1}{C}\sum_c
+               \operatorname{clamp}\!\Big(\frac{1 - \mathrm{SSIM}_c(p)}{2}, 0, 1\Big),
+        \qquad \alpha = 0.15.
+
+    Reduce it with :func:`masked_mean` over the warp's validity mask (or the composite mask).
+
+    With ``padding="valid"`` SSIM exists only where the 3×3 window fits; the returned map still
+    has the image's shape ``(B, 1, H, W)`` and is aligned with it (interior pixel ``(i, j)`` is
+    the window centred on ``(i, j)``), and the one-pixel border is **0 with zero gradient** (both
+    terms). Exclude the border from the mean by setting it to ``False`` in the mask, otherwise
+    the zeros count as perfect pixels.
+
+    Args:
+        target: the target image ``I`` ``(B, C, H, W)``.
+        synthesized: the synthesized (warped) view ``Ĩ`` ``(B, C, H, W)``.
+        alpha: weight of the L1 term in ``[0, 1]``.
+        padding: SSIM border handling, ``"reflect"`` or ``"valid"`` (see :func:`ssim`).
+
+    Returns:
+        the error map ``(B, 1, H, W)``, ≥ 0.
+
+    Example:
+        >>> target = torch.rand(2, 3, 8, 10)
+        >>> photometric_error(target, target).abs().max() < 1e-6
+        tensor(True)
+        >>> e = photometric_error(target, torch.rand(2, 3, 8, 10), padding="valid")
+        >>> e.shape, bool(e[..., 0, :].eq(0).all())
+        (torch.Size([2, 1, 8, 10]), True)
+    """
+    sizes: dict[str, int] = {}
+    check_tensor(target, "target", ("B", "C", "H", "W"), sizes=sizes)
+    check_tensor(synthesized, "synthesized", ("B", "C", "H", "W"), like=target, sizes=sizes)
+    if isinstance(alpha, bool) or not isinstance(alpha, int | float):
+        raise TypeError(f"alpha: expected a number, got {type(alpha).__name__}")
+    if not 0.0 <= alpha <= 1.0:
+        raise ValueError(f"alpha: expected a value in [0, 1], got {alpha}")
+    check_choice(padding, "padding", ("reflect", "valid"))
+    l1 = (synthesized - target).abs().mean(dim=1, keepdim=True)
+    dssim = ((1 - ssim(target, synthesized, padding)) / 2).clamp(0, 1).mean(dim=1, keepdim=True)
+    if padding == "reflect":
+        return alpha * l1 + (1 - alpha) * dssim
+    return F.pad(alpha * l1[..., 1:-1, 1:-1] + (1 - alpha) * dssim, (1, 1, 1, 1))
+
+
+def smoothness_loss(
+    disp: torch.Tensor, image: torch.Tensor, reduction: str = "mean"
+) -> torch.Tensor:
+    r"""Edge-aware first-order smoothness of a mean-normalised disparity (paper Eq. 4).
+
+    .. math::
+
+        \bar d = d / \operatorname{mean}(d), \qquad
+        L_s = \operatorname{mean}\big(|\partial_x \bar d|\, e^{-\frac1C\sum_c|\partial_x I_c|}\big)
+            + \operatorname{mean}\big(|\partial_y \bar d|\, e^{-\frac1C\sum_c|\partial_y I_c|}\big),
+
+    with forward differences (``∂x`` over the ``H × (W−1)`` horizontal pairs, ``∂y`` over the
+    ``(H−1) × W`` vertical ones, each mean over its own pairs and the batch) and the mean of
+    ``d`` taken per image. The normalisation makes the term invariant to the scale of ``d``, so it
+    cannot be lowered by shrinking the disparity. An image whose disparity has mean 0 is left
+    unnormalised (its term is 0 for a zero map), never ``0/0``.
+
+    Args:
+        disp: disparity (or depth) ``(B, 1, H, W)``, positive, ``H, W ≥ 2``.
+        image: the image ``(B, C, H, W)`` that sets the edge weights.
+        reduction: ``"mean"`` for the scalar loss; ``"none"`` for a per-pixel map
+            ``(B, 1, H, W)`` for visualisation: the x term of pair ``(j, j+1)`` is put at pixel
+            ``j``, the y term of ``(i, i+1)`` at ``i`` (last column / row get no x / y term).
+            Its mean is not exactly the scalar (the two terms have different pair counts).
+
+    Returns:
+        a scalar, or ``(B, 1, H, W)`` for ``reduction="none"``.
+
+    Example:
+        >>> disp, image = torch.rand(2, 1, 8, 10) + 0.1, torch.rand(2, 3, 8, 10)
+        >>> loss = smoothness_loss(disp, image)
+        >>> loss.shape, bool(torch.isclose(loss, smoothness_loss(5 * disp, image)))
+        (torch.Size([]), True)
+        >>> smoothness_loss(disp, image, reduction="none").shape
+        torch.Size([2, 1, 8, 10])
+    """
+    sizes: dict[str, int] = {}
+    check_tensor(disp, "disp", ("B", 1, "H", "W"), sizes=sizes)
+    check_tensor(image, "image", ("B", None, "H", "W"), like=disp, sizes=sizes)
+    check_choice(reduction, "reduction", ("mean", "none"))
+    if min(disp.shape[-2:]) < 2:
+        raise ValueError(f"disp: expected H, W >= 2, got shape {tuple(disp.shape)}")
+    mean = disp.mean(dim=(2, 3), keepdim=True)
+    # Double-where: the divisor is never 0, so neither the value nor the gradient is 0/0.
+    d = disp / torch.where(mean != 0, mean, torch.ones_like(mean))
+    wx = torch.exp(-(image[..., :, 1:] - image[..., :, :-1]).abs().mean(dim=1, keepdim=True))
+    wy = torch.exp(-(image[..., 1:, :] - image[..., :-1, :]).abs().mean(dim=1, keepdim=True))
+    sx = (d[..., :, 1:] - d[..., :, :-1]).abs() * wx
+    sy = (d[..., 1:, :] - d[..., :-1, :]).abs() * wy
+    if reduction == "none":
+        return F.pad(sx, (0, 1, 0, 0)) + F.pad(sy, (0, 0, 0, 1))
+    return sx.mean() + sy.mean()
+
+
+def masked_mean(
+    x: torch.Tensor, mask: torch.Tensor | None = None, per_image: bool = False
+) -> torch.Tensor:
+    r"""Mean of ``x`` over the pixels of ``mask`` (the reduction of Eqs. 5, 8, 9).
+
+    .. math::
+
+        \operatorname{mean}_M(x) = \frac{\sum_p M(p)\, x(p)}{\sum_p M(p)},
+        \quad \text{and } 0 \text{ when } \textstyle\sum_p M(p) = 0,
+
+    over all pixels and channels (a ``(B, 1, H, W)`` mask applies to every channel). An empty
+    mask gives exactly 0 with a zero, finite gradient. Values outside the mask are never
+    touched, so ``inf`` / ``NaN`` there (e.g. out-of-view ratios) cannot leak into the result or
+    the gradient.
+
+    Args:
+        x: values ``(B, C, H, W)``.
+        mask: ``bool`` or ``{0, 1}`` float ``(B, 1, H, W)`` or ``(B, C, H, W)``; ``None`` means
+            all pixels. Non-negative float weights give the weighted mean.
+        per_image: return one mean per image ``(B,)`` instead of one over the whole batch.
+
+    Returns:
+        a scalar, or ``(B,)`` with ``per_image=True``.
+
+    Example:
+        >>> x = torch.arange(8.0).reshape(2, 1, 2, 2)
+        >>> mask = x > 5
+        >>> masked_mean(x, mask), masked_mean(x, mask, per_image=True)
+        (tensor(6.5000), tensor([0.0000, 6.5000]))
+        >>> masked_mean(x, torch.zeros_like(mask))
+        tensor(0.)
+    """
+    sizes: dict[str, int] = {}
+    check_tensor(x, "x", ("B", "C", "H", "W"), sizes=sizes)
+    dims = (1, 2, 3) if per_image else (0, 1, 2, 3)
+    if mask is None:
+        return x.mean(dim=dims)
+    w = _check_mask(mask, "mask", x, sizes, channels=x.shape[1])
+    num = (torch.where(w != 0, x, torch.zeros_like(x)) * w).sum(dim=dims)
+    count = w.sum(dim=dims) * (x.shape[1] // w.shape[1])
+    # Where the mask is empty the numerator is exactly 0; dividing by 1 there keeps 0/0 (and its
+    # NaN gradient) out of both branches.
+    return num / torch.where(count > 0, count, torch.ones_like(count))
