@@ -1,0 +1,362 @@
+"""Tests for geomloss.epipolar (Eqs. 6-7) against NumPy references and kornia."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given
+from hypothesis import strategies as st
+
+from geomloss.epipolar import (
+    epipolar_loss,
+    essential_matrix,
+    reprojection_loss,
+    symmetric_epipolar_distance,
+)
+from tests.reference import consistency_ref as scene
+from tests.reference.epipolar_ref import (
+    essential_ref,
+    masked_mean_ref,
+    reprojection_ref,
+    symmetric_distance_ref,
+)
+
+H, W = 24, 32
+
+
+def random_problem(seed: int, B: int, N: int, noise: float = 2.0, zero_t: bool = False):
+    """Random poses, intrinsics, near-consistent matches (NumPy float64)."""
+    rng = np.random.default_rng(seed)
+    T = np.stack([scene.pose(rng.normal(0, 0.1, 3), rng.normal(0, 1.0, 3)) for _ in range(B)])
+    if zero_t:
+        T[:, :3, 3] = 0.0
+    K_t = np.stack([scene.intrinsics(H, W, f=rng.uniform(20, 40)) for _ in range(B)])
+    K_s = np.stack([scene.intrinsics(H, W, f=rng.uniform(20, 40)) for _ in range(B)])
+    depth = rng.uniform(2.0, 10.0, (B, 1, H, W))
+    pt = rng.uniform([0, 0], [W - 1, H - 1], (B, N, 2))
+    ps = np.zeros_like(pt)
+    for b in range(B):
+        for i in range(N):
+            X = rng.uniform(3, 8) * (np.linalg.inv(K_t[b]) @ np.array([*pt[b, i], 1.0]))
+            q = K_s[b] @ (T[b, :3, :3] @ X + T[b, :3, 3])
+            ps[b, i] = q[:2] / q[2] if abs(q[2]) > 1e-3 else pt[b, i]
+    ps += rng.normal(0, noise, ps.shape)
+    matches = np.concatenate([pt, ps], axis=-1)
+    valid = rng.uniform(size=(B, N)) < 0.8
+    return matches, valid, depth, T, K_t, K_s
+
+
+def to_t(*xs, dtype=torch.float64):
+    return [torch.as_tensor(x, dtype=dtype) if x.dtype != bool else torch.as_tensor(x) for x in xs]
+
+
+sizes = dict(seed=st.integers(0, 2**31 - 1), B=st.integers(1, 3), N=st.integers(1, 6))
+
+
+# ----------------------------------------------------------------------------- essential matrix
+@given(**sizes)
+def test_essential_matches_reference_and_constraint(seed, B, N):
+    matches, _, _, T, K_t, K_s = random_problem(seed, B, N, noise=0.0)
+    E = essential_matrix(torch.as_tensor(T))
+    for b in range(B):
+        np.testing.assert_allclose(E[b].numpy(), essential_ref(T[b]), atol=1e-12)
+    # Exact matches satisfy x_s^T E x_t = 0 (E = [t]x R; R [t]x would not).
+    Ki_t, Ki_s = np.linalg.inv(K_t), np.linalg.inv(K_s)
+    for b in range(B):
+        for i in range(N):
+            xt = Ki_t[b] @ np.array([*matches[b, i, :2], 1.0])
+            xs = Ki_s[b] @ np.array([*matches[b, i, 2:], 1.0])
+            val = xs @ E[b].numpy() @ xt
+            assert abs(val) < 1e-8 * (1 + np.abs(E[b].numpy()).max())
+
+
+def test_essential_is_not_authors_R_tx():
+    T = torch.as_tensor(scene.pose([0.1, 0.2, -0.1], [0.5, -0.2, 1.0]))
+    R, t = T[:3, :3], T[:3, 3]
+    tx = torch.tensor([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]], dtype=T.dtype)
+    assert torch.allclose(essential_matrix(T), tx @ R)
+    assert not torch.allclose(essential_matrix(T), R @ tx, atol=1e-3)
+
+
+def test_essential_batch_dims():
+    T = torch.eye(4).expand(2, 3, 4, 4)
+    assert essential_matrix(T).shape == (2, 3, 3, 3)
+
+
+# ----------------------------------------------------------------------------- distance
+@pytest.mark.parametrize("units", ["calibrated", "pixel"])
+@given(**sizes)
+def test_distance_matches_reference(units, seed, B, N):
+    matches, _, _, T, K_t, K_s = random_problem(seed, B, N)
+    ref = symmetric_distance_ref(matches, T, K_t, K_s, units)
+    for dtype, tol in ((torch.float64, 1e-8), (torch.float32, 2e-3)):
+        m, Tt, Kt, Ks = to_t(matches, T, K_t, K_s, dtype=dtype)
+        d = symmetric_epipolar_distance(m, Tt, Kt, Ks, units=units)
+        assert d.shape == (B, N) and d.dtype == dtype
+        np.testing.assert_allclose(d.double().numpy(), ref, rtol=tol, atol=tol)
+
+
+@pytest.mark.parametrize("units", ["calibrated", "pixel"])
+@given(**sizes)
+def test_distance_matches_kornia_one_sided_sum(units, seed, B, N):
+    """Second oracle: kornia's one-sided distances (x_2 = source, x_1 = target, x_2^T F x_1 = 0).
+
+    left_to_right = |x_s^T F x_t| / |(F x_t)_{1:2}| (distance in the source image) and
+    right_to_left = |x_s^T F x_t| / |(F^T x_s)_{1:2}| (distance in the target image); our d is
+    their plain sum, each with weight 1.
+    """
+    from kornia.geometry.epipolar import (
+        left_to_right_epipolar_distance,
+        right_to_left_epipolar_distance,
+    )
+
+    matches, _, _, T, K_t, K_s = random_problem(seed, B, N)
+    m, Tt, Kt, Ks = to_t(matches, T, K_t, K_s)
+    E = essential_matrix(Tt)
+    if units == "pixel":
+        F = torch.linalg.inv(Ks).mT @ E @ torch.linalg.inv(Kt)
+        p1, p2 = m[..., :2], m[..., 2:]
+    else:
+        F = E
+        ones = torch.ones_like(m[..., :1])
+        p1 = (torch.cat([m[..., :2], ones], -1) @ torch.linalg.inv(Kt).mT)[..., :2]
+        p2 = (torch.cat([m[..., 2:], ones], -1) @ torch.linalg.inv(Ks).mT)[..., :2]
+    expected = left_to_right_epipolar_distance(p1, p2, F) + right_to_left_epipolar_distance(
+        p1, p2, F
+    )
+    d = symmetric_epipolar_distance(m, Tt, Kt, Ks, units=units)
+    torch.testing.assert_close(d, expected, rtol=1e-8, atol=1e-8)
+
+
+@given(seed=st.integers(0, 2**31 - 1), c=st.floats(1e-3, 1e3))
+def test_distance_invariant_to_translation_scale(seed, c):
+    matches, _, _, T, K_t, K_s = random_problem(seed, 2, 5)
+    m, Tt, Kt, Ks = to_t(matches, T, K_t, K_s)
+    T2 = Tt.clone()
+    T2[:, :3, 3] *= c
+    for units in ("calibrated", "pixel"):
+        torch.testing.assert_close(
+            symmetric_epipolar_distance(m, T2, Kt, Ks, units=units),
+            symmetric_epipolar_distance(m, Tt, Kt, Ks, units=units),
+        )
+
+
+def test_distance_default_K_source_and_shared_K(dtype):
+    matches, _, _, T, K_t, _ = random_problem(3, 2, 4)
+    m, Tt, Kt = to_t(matches, T, K_t, dtype=dtype)
+    d1 = symmetric_epipolar_distance(m, Tt, Kt)
+    d2 = symmetric_epipolar_distance(m, Tt, Kt, Kt)
+    torch.testing.assert_close(d1, d2)
+    d3 = symmetric_epipolar_distance(m[:1], Tt[:1], Kt[0])  # (3, 3) intrinsics broadcast
+    torch.testing.assert_close(d3, d1[:1])
+
+
+@pytest.mark.parametrize("units", ["calibrated", "pixel"])
+def test_distance_zero_translation_finite(units, dtype):
+    matches, _, _, T, K_t, K_s = random_problem(5, 2, 4, zero_t=True)
+    m, Tt, Kt, Ks = to_t(matches, T, K_t, K_s, dtype=dtype)
+    Tt.requires_grad_(True)
+    d = symmetric_epipolar_distance(m, Tt, Kt, Ks, units=units)
+    assert torch.all(d == 0)  # documented value: 0 for a pure rotation
+    (g,) = torch.autograd.grad(d.sum(), Tt)
+    assert torch.isfinite(g).all()
+
+
+def test_distance_gradcheck():
+    matches, _, _, T, K_t, K_s = random_problem(11, 2, 4)
+    m, Tt, Kt, Ks = to_t(matches, T, K_t, K_s)
+    for units in ("calibrated", "pixel"):
+        fn = lambda T_, m_, K_: symmetric_epipolar_distance(m_, T_, K_, Ks, units=units)  # noqa: E731
+        assert torch.autograd.gradcheck(
+            fn, (Tt.requires_grad_(), m.requires_grad_(), Kt.requires_grad_())
+        )
+    # tiny translation: still differentiable (gradient ~ 1/|t|, but exact)
+    T_small = Tt.detach().clone()
+    T_small[:, :3, 3] *= 1e-6
+    fn = lambda T_: symmetric_epipolar_distance(m.detach(), T_, Kt.detach())  # noqa: E731
+    assert torch.autograd.gradcheck(fn, (T_small.requires_grad_(),), eps=1e-12, atol=1e-3)
+
+
+# ----------------------------------------------------------------------------- epipolar loss
+@given(**sizes)
+def test_epipolar_loss_matches_reference(seed, B, N):
+    matches, valid, _, T, K_t, K_s = random_problem(seed, B, N)
+    ref = symmetric_distance_ref(matches, T, K_t, K_s, "calibrated")
+    m, Tt, Kt, Ks = to_t(matches, T, K_t, K_s)
+    v = torch.as_tensor(valid)
+    loss = epipolar_loss(m, v, Tt, Kt, Ks)
+    assert loss.shape == ()
+    np.testing.assert_allclose(loss.item(), masked_mean_ref(ref, valid), rtol=1e-8, atol=1e-10)
+    per = epipolar_loss(m, v, Tt, Kt, Ks, reduction="none")
+    np.testing.assert_allclose(per.numpy(), np.where(valid, ref, 0.0), rtol=1e-8, atol=1e-10)
+
+
+def test_epipolar_loss_all_invalid_and_nan_padding(dtype):
+    matches, _, _, T, K_t, K_s = random_problem(2, 2, 5)
+    m, Tt, Kt = to_t(matches, T, K_t, dtype=dtype)
+    Tt.requires_grad_(True)
+    v = torch.zeros(2, 5, dtype=torch.bool)
+    loss = epipolar_loss(m, v, Tt, Kt)
+    assert loss.item() == 0.0
+    (g,) = torch.autograd.grad(loss, Tt)
+    assert torch.all(g == 0)
+    # NaN padding in invalid rows must not leak into the value or gradient
+    v[:, :2] = True
+    m_nan = m.clone()
+    m_nan[:, 2:] = float("nan")
+    loss = epipolar_loss(m_nan, v, Tt, Kt)
+    (g,) = torch.autograd.grad(loss, Tt)
+    assert torch.isfinite(loss) and torch.isfinite(g).all()
+    torch.testing.assert_close(loss, epipolar_loss(m[:, :2], v[:, :2], Tt, Kt))
+
+
+def test_epipolar_loss_gradcheck_and_float32_grad():
+    matches, valid, _, T, K_t, K_s = random_problem(8, 2, 6)
+    m, Tt, Kt, Ks = to_t(matches, T, K_t, K_s)
+    v = torch.as_tensor(valid)
+    for units in ("calibrated", "pixel"):
+        fn = lambda T_: epipolar_loss(m, v, T_, Kt, Ks, units=units)  # noqa: E731
+        assert torch.autograd.gradcheck(fn, (Tt.clone().requires_grad_(),))
+    T32 = Tt.float().requires_grad_()
+    loss = epipolar_loss(m.float(), v, T32, Kt.float(), Ks.float(), units="pixel")
+    (g,) = torch.autograd.grad(loss, T32)
+    assert torch.isfinite(g).all() and g.abs().sum() > 0
+
+
+# ----------------------------------------------------------------------------- re-projection
+@given(**sizes)
+def test_reprojection_matches_reference(seed, B, N):
+    matches, valid, depth, T, K_t, K_s = random_problem(seed, B, N)
+    r_ref, keep = reprojection_ref(matches, valid, depth, T, K_t, K_s)
+    for dtype, tol in ((torch.float64, 1e-7), (torch.float32, 2e-2)):
+        m, D, Tt, Kt, Ks = to_t(matches, depth, T, K_t, K_s, dtype=dtype)
+        v = torch.as_tensor(valid)
+        r = reprojection_loss(m, v, D, Tt, Kt, Ks, reduction="none")
+        assert r.shape == (B, N) and r.dtype == dtype
+        np.testing.assert_allclose(r.double().numpy(), r_ref, rtol=tol, atol=tol)
+        loss = reprojection_loss(m, v, D, Tt, Kt, Ks)
+        np.testing.assert_allclose(loss.item(), masked_mean_ref(r_ref, keep), rtol=tol, atol=tol)
+
+
+def test_reprojection_samples_depth_bilinearly():
+    """Depth linear in x: sampled at non-integer x it must be exactly the linear value."""
+    K = torch.as_tensor(scene.intrinsics(H, W), dtype=torch.float64)
+    xs = torch.arange(W, dtype=torch.float64)
+    depth = (4.0 + 0.1 * xs).expand(1, 1, H, W).contiguous()
+    T = torch.eye(4, dtype=torch.float64)[None]
+    pt = torch.tensor([[[7.3, 5.6]]], dtype=torch.float64)
+    # With T = I the point re-projects onto itself whatever the depth, so push it sideways:
+    T[0, 0, 3] = 1.0
+    D = 4.0 + 0.1 * 7.3
+    ps = pt + torch.tensor([K[0, 0].item() / D, 0.0], dtype=torch.float64)
+    m = torch.cat([pt, ps], -1)
+    r = reprojection_loss(m, torch.ones(1, 1, dtype=torch.bool), depth, T, K, reduction="none")
+    assert r.item() < 1e-9
+
+
+def test_reprojection_behind_camera_excluded(dtype):
+    matches, _, depth, T, K_t, _ = random_problem(4, 2, 5)
+    m, D, Tt, Kt = to_t(matches, depth, T, K_t, dtype=dtype)
+    Tt[:, :3, 3] = torch.tensor([0.0, 0.0, -100.0], dtype=dtype)  # everything behind
+    Tt.requires_grad_(True)
+    D.requires_grad_(True)
+    v = torch.ones(2, 5, dtype=torch.bool)
+    loss = reprojection_loss(m, v, D, Tt, Kt)
+    assert loss.item() == 0.0
+    gT, gD = torch.autograd.grad(loss, (Tt, D))
+    assert torch.isfinite(gT).all() and torch.isfinite(gD).all()
+    # all invalid: also 0 with finite gradient
+    loss = reprojection_loss(m, torch.zeros_like(v), D, Tt.detach() * 0 + torch.eye(4), Kt)
+    assert loss.item() == 0.0
+    # partly behind: only the in-front matches count
+    T2 = Tt.detach().clone()
+    T2[0, :3, 3] = 0.0
+    r = reprojection_loss(m, v, D, T2, Kt, reduction="none")
+    assert torch.all(r[1] == 0) and torch.all(r[0] > 0)
+    torch.testing.assert_close(reprojection_loss(m, v, D, T2, Kt), r[0].mean())
+
+
+def test_reprojection_gradcheck_and_float32_grad():
+    matches, valid, depth, T, K_t, K_s = random_problem(9, 2, 4, noise=1.0)
+    depth = depth[..., :6, :8]  # small map so gradcheck stays fast
+    matches[..., 0] = np.clip(matches[..., 0], 0.2, 6.8)
+    matches[..., 1] = np.clip(matches[..., 1], 0.2, 4.8)
+    m, D, Tt, Kt, Ks = to_t(matches, depth, T, K_t, K_s)
+    v = torch.as_tensor(valid)
+    fn = lambda D_, T_, m_: reprojection_loss(m_, v, D_, T_, Kt, Ks)  # noqa: E731
+    assert torch.autograd.gradcheck(
+        fn, (D.requires_grad_(), Tt.requires_grad_(), m.requires_grad_())
+    )
+    D32, T32 = D.detach().float().requires_grad_(), Tt.detach().float().requires_grad_()
+    loss = reprojection_loss(m.detach().float(), v, D32, T32, Kt.float(), Ks.float())
+    g = torch.autograd.grad(loss, (D32, T32))
+    assert all(torch.isfinite(x).all() for x in g)
+
+
+def test_reprojection_exact_match_finite_gradient():
+    """r = 0 exactly (sqrt at 0): the gradient must be finite, not NaN."""
+    K = torch.as_tensor(scene.intrinsics(H, W))
+    depth = torch.full((1, 1, H, W), 5.0, dtype=torch.float64, requires_grad=True)
+    T = torch.eye(4, dtype=torch.float64)[None].requires_grad_(True)
+    m = torch.tensor([[[4.0, 5.0, 4.0, 5.0]]], dtype=torch.float64)
+    loss = reprojection_loss(m, torch.ones(1, 1, dtype=torch.bool), depth, T, K)
+    assert loss.item() == 0.0
+    g = torch.autograd.grad(loss, (depth, T))
+    assert all(torch.isfinite(x).all() for x in g)
+
+
+# ----------------------------------------------------------------------------- rigid scene
+def test_rigid_scene_terms_vanish_and_grow_with_pose_error():
+    rng = np.random.default_rng(0)
+    Hs, Ws = 48, 64
+    K = scene.intrinsics(Hs, Ws)
+    T_tw = scene.pose([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    T_sw = scene.pose([0.02, -0.03, 0.01], [0.3, 0.05, -0.2])
+    _, depth = scene.render(T_tw, K, Hs, Ws)
+    matches = scene.scene_matches(T_tw, T_sw, K, Hs, Ws, 50, rng)
+    T_st = T_sw @ np.linalg.inv(T_tw)
+    m, D, Tt, Kt = to_t(matches[None], depth[None], T_st[None], K)
+    v = torch.ones(1, 50, dtype=torch.bool)
+    epi_c = epipolar_loss(m, v, Tt, Kt).item()
+    epi_p = epipolar_loss(m, v, Tt, Kt, units="pixel").item()
+    rep = reprojection_loss(m, v, D, Tt, Kt).item()
+    assert epi_c < 1e-10 and epi_p < 1e-8
+    assert rep < 0.02  # only the bilinear interpolation of z (1/z is linear on a plane)
+    T_bad = torch.as_tensor(scene.pose([0.0, 0.02, 0.0], [0.1, 0.0, 0.0]))[None] @ Tt
+    assert epipolar_loss(m, v, T_bad, Kt, units="pixel").item() > 0.5
+    assert epipolar_loss(m, v, T_bad, Kt).item() > 100 * max(epi_c, 1e-12)
+    assert reprojection_loss(m, v, D, T_bad, Kt).item() > 0.5
+
+
+# ----------------------------------------------------------------------------- bad input
+def test_bad_inputs():
+    matches, valid, depth, T, K_t, _ = random_problem(1, 2, 3)
+    m, D, Tt, Kt = to_t(matches, depth, T, K_t)
+    v = torch.as_tensor(valid)
+    with pytest.raises(ValueError, match="T_st"):
+        essential_matrix(torch.eye(3))
+    with pytest.raises(ValueError, match="matches"):
+        symmetric_epipolar_distance(m[..., :3], Tt, Kt)
+    with pytest.raises(ValueError, match="T_st"):
+        symmetric_epipolar_distance(m, Tt[:1], Kt)
+    with pytest.raises(ValueError, match="K_target"):
+        symmetric_epipolar_distance(m, Tt, Kt[:1])
+    with pytest.raises(ValueError, match="K_source"):
+        symmetric_epipolar_distance(m, Tt, Kt, Kt[..., :2])
+    with pytest.raises(ValueError, match="units"):
+        symmetric_epipolar_distance(m, Tt, Kt, units="mm")
+    with pytest.raises(TypeError, match="T_st"):
+        symmetric_epipolar_distance(m, Tt.float(), Kt)
+    with pytest.raises(ValueError, match="valid"):
+        epipolar_loss(m, v[:, :2], Tt, Kt)
+    with pytest.raises(TypeError, match="valid"):
+        epipolar_loss(m, v.double(), Tt, Kt)
+    with pytest.raises(ValueError, match="reduction"):
+        epipolar_loss(m, v, Tt, Kt, reduction="sum")
+    with pytest.raises(ValueError, match="depth_target"):
+        reprojection_loss(m, v, D[:, 0], Tt, Kt)
+    with pytest.raises(ValueError, match="depth_target"):
+        reprojection_loss(m, v, D[:1], Tt, Kt)
+    with pytest.raises(ValueError, match="reduction"):
+        reprojection_loss(m, v, D, Tt, Kt, reduction="max")
