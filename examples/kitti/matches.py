@@ -65,6 +65,8 @@ class MatchConfig:
             the two pairs then use different target keypoints).
         contrast_threshold: SIFT contrast threshold (OpenCV default 0.04; lower gives more
             keypoints on the small training images).
+        max_keypoints: SIFT keeps at most this many keypoints (the strongest; 0 = all). Bounds
+            the brute-force matching time on highly textured frames.
         grid: ``(rows, cols)`` of the spatial grid used to spread the selected matches.
         seed: seed of OpenCV's RNG before each RANSAC call (deterministic output).
     """
@@ -78,6 +80,7 @@ class MatchConfig:
     tol: float = 1.0
     three_view: bool = True
     contrast_threshold: float = 0.02
+    max_keypoints: int = 2000
     grid: tuple[int, int] = (4, 12)
     seed: int = 0
 
@@ -164,7 +167,8 @@ def detect(image: np.ndarray, config: MatchConfig = MatchConfig()) -> Features:
         >>> f.xy.shape[1], f.desc.shape[1]
         (2, 128)
     """
-    sift = cv2.SIFT_create(contrastThreshold=config.contrast_threshold)
+    sift = cv2.SIFT_create(nfeatures=config.max_keypoints,
+                           contrastThreshold=config.contrast_threshold)
     kps, desc = sift.detectAndCompute(_gray(image), None)
     xy = np.array([k.pt for k in kps], dtype=np.float32).reshape(-1, 2)
     if desc is None:
@@ -273,13 +277,14 @@ def _spread(xy: np.ndarray, score: np.ndarray, k: int, shape: tuple[int, int],
 
 
 def snippet_matches(
-    prev: np.ndarray,
-    target: np.ndarray,
-    next_: np.ndarray,
+    prev: np.ndarray | Features,
+    target: np.ndarray | Features,
+    next_: np.ndarray | Features,
     config: MatchConfig | None = None,
     *,
     max_matches: int | None = None,
     diagnostics: bool = False,
+    shape: tuple[int, int] | None = None,
 ) -> SnippetMatches:
     """Three-view-confirmed SIFT matches of a snippet (previous, target, next).
 
@@ -291,9 +296,11 @@ def snippet_matches(
     spatial grid, best ratio first; the same target keypoints are used for both pairs.
 
     Args:
-        prev: frame 1 (k-1), ``(H, W)`` or ``(H, W, 3)`` uint8 (BGR), training resolution.
-        target: frame 2 (k), same shape.
-        next_: frame 3 (k+1), same shape.
+        prev: frame 1 (k-1), ``(H, W)`` or ``(H, W, 3)`` uint8 (BGR), training resolution, or
+            its :func:`detect` output (a caller that walks a video detects each frame once).
+        target: frame 2 (k), same shape (or Features).
+        next_: frame 3 (k+1), same shape (or Features).
+        shape: ``(H, W)`` of the images; needed only when all three inputs are Features.
         config: matching parameters.
         max_matches: overrides ``config.max_matches``.
         diagnostics: also return every intermediate stage (``SnippetMatches.stages``).
@@ -303,12 +310,18 @@ def snippet_matches(
     """
     config = config or MatchConfig()
     n = max_matches or config.max_matches
-    if not (prev.shape == target.shape == next_.shape):
+    images = [x for x in (prev, target, next_) if not isinstance(x, Features)]
+    if any(x.shape[:2] != images[0].shape[:2] for x in images):
         raise ValueError(
-            f"next_: expected the shape of target {target.shape} (as prev), got "
-            f"prev {prev.shape}, next_ {next_.shape}"
+            f"next_: expected the image size of prev and target, got "
+            f"{[tuple(x.shape) for x in images]}"
         )
-    f1, f2, f3 = detect(prev, config), detect(target, config), detect(next_, config)
+    if shape is None:
+        if not images:
+            raise ValueError("shape: expected (H, W) when all three inputs are Features, got None")
+        shape = tuple(images[0].shape[:2])
+    f1, f2, f3 = (x if isinstance(x, Features) else detect(x, config)
+                  for x in (prev, target, next_))
     raw_t1, ran_t1 = _filtered(f2, f1, config)
     raw_t3, ran_t3 = _filtered(f2, f3, config)
 
@@ -338,13 +351,13 @@ def snippet_matches(
         con_t1 = PairMatches(tgt, to1[tgt], r1[tgt])
         con_t3 = PairMatches(tgt, to3[tgt], r3[tgt])
         score = np.maximum(con_t1.ratio, con_t3.ratio)
-        pick = _spread(f2.xy[tgt], score, n, target.shape[:2], config.grid)
+        pick = _spread(f2.xy[tgt], score, n, shape, config.grid)
         sel = [con_t1.subset(pick), con_t3.subset(pick)]
         confirmed = [con_t1, con_t3]
     else:
         confirmed = [ran_t1, ran_t3]
         sel = [
-            p.subset(_spread(f2.xy[p.query], p.ratio, n, target.shape[:2], config.grid))
+            p.subset(_spread(f2.xy[p.query], p.ratio, n, shape, config.grid))
             for p in confirmed
         ]
 

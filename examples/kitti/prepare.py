@@ -1,0 +1,529 @@
+"""Prepare KITTI (raw or odometry) for training: resized frames, scaled intrinsics, SIFT matches.
+
+Run once per data set::
+
+    python -m examples.kitti.prepare --raw DIR [--split FILE] --out DUMP
+    python -m examples.kitti.prepare --odometry DIR --sequences 09 10 --out DUMP
+
+Every frame used by a snippet is resized once to the training resolution (default 128x416,
+``cv2.INTER_AREA``); each 3-frame snippet (k-1, k, k+1; target = k) gets three-view-confirmed SIFT
+matches (:mod:`examples.kitti.matches`). The dump layout (also in docs/kitti_prepare.md)::
+
+    DUMP/
+      meta.json                      resolution, match parameters, counts, timings of the last run
+      snippets.txt                   one snippet a line: "<seq> <prev> <target> <next>"
+      <seq>/                         raw: <date>_drive_XXXX_sync_02 (camera 02/03);
+                                     odometry: sequence_XX_2
+        cam.txt                      K (3x3, training resolution), three rows of three numbers
+        <frame>.png                  resized frame (original file stem: 10 digits raw, 6 odometry)
+        matches/<target>.npz         matches (2,N,4) float32, valid (2,N) bool, num_keypoints (3,),
+                                     stage_counts (2,4) int, flow (2,) float32
+        poses.txt                    (odometry, if poses/XX.txt exists) "<frame> <12 numbers>",
+                                     camera-to-world, row-major 3x4
+
+``matches[0]`` pairs the target with the previous frame, ``matches[1]`` with the next frame, rows
+``(x_t, y_t, x_s, y_s)`` in training-resolution pixels (centres at integers). A re-run skips every
+frame and match file that already exists (files are written to a temporary name and renamed, so an
+interrupted run never leaves a truncated file) and rewrites ``snippets.txt`` and ``meta.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from examples.kitti.matches import Features, MatchConfig, detect, snippet_matches
+
+__all__ = [
+    "EIGEN_TEST_DRIVES",
+    "Snippet",
+    "raw_snippets",
+    "odometry_snippets",
+    "scale_intrinsics_np",
+    "prepare",
+    "main",
+]
+
+# The 28 drives of the Eigen test split (the drives of eigen_test_files.txt; SfMLearner ships them
+# as test_scenes_eigen.txt). Training on any frame of these drives leaks test scenes.
+EIGEN_TEST_DRIVES: tuple[str, ...] = tuple(
+    [f"2011_09_26_drive_{d:04d}" for d in (2, 9, 13, 20, 23, 27, 29, 36, 46, 48, 52, 56, 59, 64,
+                                            84, 86, 93, 96, 101, 106, 117)]
+    + ["2011_09_28_drive_0002", "2011_09_29_drive_0071", "2011_09_30_drive_0016",
+       "2011_09_30_drive_0018", "2011_09_30_drive_0027", "2011_10_03_drive_0027",
+       "2011_10_03_drive_0047"]
+)
+
+
+@dataclass(frozen=True)
+class Snippet:
+    """One 3-frame snippet: output sequence name, frame stems and source image paths."""
+
+    seq: str
+    frames: tuple[str, str, str]  # (prev, target, next) stems
+    paths: tuple[str, str, str]  # source images at full resolution
+    calib: str  # calibration file (raw: calib_cam_to_cam.txt; odometry: calib.txt)
+    cam: str  # "02"/"03" (raw) or "2"/"3" (odometry)
+
+
+def drive_name(path_or_name: str) -> str:
+    """``2011_09_26/2011_09_26_drive_0002_sync`` or ``..._sync_02`` -> ``2011_09_26_drive_0002``."""
+    name = Path(path_or_name.strip().split()[0]).name
+    if name.endswith(("_02", "_03")) and "_sync" in name:
+        name = name[:-3]
+    return name.removesuffix("_sync")
+
+
+def drives_in_split(path: str | os.PathLike) -> set[str]:
+    """The drive names (``<date>_drive_XXXX``) that an Eigen-format split file mentions."""
+    return {drive_name(line) for line in _split_lines(path)}
+
+
+def _split_lines(path: str | os.PathLike) -> list[str]:
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"split file {p} does not exist")
+    lines = [ln for ln in p.read_text().splitlines() if ln.strip()]
+    for i, ln in enumerate(lines, 1):
+        if len(ln.split()) < 2:
+            raise ValueError(f"{p}:{i}: expected '<date>/<drive> <frame> [l|r]', got {ln!r}")
+    return lines
+
+
+# ----------------------------------------------------------------------------- intrinsics / calib
+
+
+def scale_intrinsics_np(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
+    """Intrinsics of an image resized by ``(sx, sy)`` with pixel centres at integers.
+
+    A resize maps the continuous coordinate ``x + 0.5`` (pixel edges at integers) to
+    ``sx (x + 0.5)``, so ``x' = sx (x + 0.5) - 0.5``: ``f' = s f`` and ``c' = s (c + 0.5) - 0.5``.
+    Delegates to :func:`geomloss.pinhole.scale_intrinsics` when the library provides it.
+
+    Example:
+        >>> K = np.array([[700.0, 0, 620.5], [0, 700.0, 187.0], [0, 0, 1]])
+        >>> scale_intrinsics_np(K, 0.5, 0.5)[0].round(3).tolist()
+        [350.0, 0.0, 310.0]
+    """
+    try:
+        import torch
+
+        from geomloss.pinhole import scale_intrinsics
+    except ImportError:  # the library's function has not landed yet
+        out = np.array(K, dtype=np.float64, copy=True)
+        out[0, 0] *= sx
+        out[0, 1] *= sx
+        out[0, 2] = sx * (out[0, 2] + 0.5) - 0.5
+        out[1, 1] *= sy
+        out[1, 2] = sy * (out[1, 2] + 0.5) - 0.5
+        return out
+    return scale_intrinsics(torch.as_tensor(np.asarray(K, np.float64)), sx, sy).numpy()
+
+
+def _read_key_values(path: Path) -> dict[str, np.ndarray]:
+    """``key: v1 v2 ...`` lines (KITTI calibration files) -> float arrays; non-numeric skipped."""
+    if not path.is_file():
+        raise FileNotFoundError(f"calibration file {path} does not exist")
+    out: dict[str, np.ndarray] = {}
+    for ln in path.read_text().splitlines():
+        if ":" not in ln:
+            continue
+        key, value = ln.split(":", 1)
+        try:
+            out[key.strip()] = np.array([float(v) for v in value.split()])
+        except ValueError:
+            continue  # calib_time: 09-Jan-2012 ...
+    return out
+
+
+def camera_matrix(calib: str, cam: str) -> np.ndarray:
+    """Left 3x3 block of the rectified projection matrix of camera ``cam`` (full resolution)."""
+    path = Path(calib)
+    values = _read_key_values(path)
+    key = f"P_rect_{cam}" if path.name == "calib_cam_to_cam.txt" else f"P{cam}"
+    if key not in values or values[key].size != 12:
+        raise ValueError(f"{path}: expected a line '{key}: <12 numbers>'")
+    return values[key].reshape(3, 4)[:, :3]
+
+
+# ----------------------------------------------------------------------------- snippet lists
+
+
+def _neighbours(stems: Sequence[str], targets: Iterable[str] | None) -> list[tuple[str, str, str]]:
+    """(prev, target, next) for each target whose both neighbours exist in ``stems``."""
+    index = {s: i for i, s in enumerate(stems)}
+    wanted = stems[1:-1] if targets is None else targets
+    out = []
+    for t in wanted:
+        i = index.get(t)
+        if i is None or i == 0 or i == len(stems) - 1:
+            continue
+        out.append((stems[i - 1], t, stems[i + 1]))
+    return out
+
+
+def raw_snippets(
+    root: str | os.PathLike,
+    split: str | os.PathLike | None = None,
+    *,
+    cams: Sequence[str] = ("02",),
+    exclude: Iterable[str] = (),
+) -> list[Snippet]:
+    """Snippets of a KITTI raw root: of the split's target frames, or of every frame if ``None``.
+
+    Args:
+        root: the raw root holding ``<date>/<date>_drive_XXXX_sync/image_0X/data/*.png``.
+        split: Eigen-format split file (``<date>/<drive> <frame> l|r``); ``l`` is camera 02,
+            ``r`` camera 03. Without a split all frames of all drives and ``cams`` are used.
+        cams: cameras used without a split.
+        exclude: drive names (``<date>_drive_XXXX``) to leave out.
+
+    Returns:
+        Snippets with both neighbours present (first and last frames of a drive are never targets).
+    """
+    root = Path(root)
+    excluded = {drive_name(d) for d in exclude}
+    wanted: dict[tuple[str, str], list[str]] = {}
+    if split is not None:
+        for ln in _split_lines(split):
+            parts = ln.split()
+            side = parts[2] if len(parts) > 2 else "l"
+            cam = {"l": "02", "r": "03"}.get(side, side)
+            wanted.setdefault((parts[0], cam), []).append(f"{int(parts[1]):010d}")
+    else:
+        for date in sorted(p for p in root.iterdir() if p.is_dir()):
+            for drive in sorted(p for p in date.glob("*_drive_*_sync") if p.is_dir()):
+                for cam in cams:
+                    wanted[(f"{date.name}/{drive.name}", cam)] = None  # type: ignore[assignment]
+    out: list[Snippet] = []
+    for (rel, cam), targets in wanted.items():
+        if drive_name(rel) in excluded:
+            continue
+        img_dir = root / rel / f"image_{cam}" / "data"
+        if not img_dir.is_dir():
+            raise FileNotFoundError(f"image folder {img_dir} does not exist")
+        stems = sorted(p.stem for p in img_dir.glob("*.png"))
+        calib = str(root / rel.split("/")[0] / "calib_cam_to_cam.txt")
+        seq = f"{Path(rel).name}_{cam}"
+        for trip in _neighbours(stems, targets):
+            paths = tuple(str(img_dir / f"{s}.png") for s in trip)
+            out.append(Snippet(seq, trip, paths, calib, cam))  # type: ignore[arg-type]
+    return out
+
+
+def odometry_snippets(
+    root: str | os.PathLike, sequences: Sequence[str], *, cam: str = "2"
+) -> list[Snippet]:
+    """Snippets of every frame (but the first and last) of KITTI odometry sequences."""
+    root = Path(root)
+    out: list[Snippet] = []
+    for s in sequences:
+        seq_dir = root / "sequences" / f"{int(s):02d}"
+        img_dir = seq_dir / f"image_{cam}"
+        if not img_dir.is_dir():
+            raise FileNotFoundError(f"image folder {img_dir} does not exist")
+        stems = sorted(p.stem for p in img_dir.glob("*.png"))
+        for trip in _neighbours(stems, None):
+            paths = tuple(str(img_dir / f"{t}.png") for t in trip)
+            out.append(Snippet(f"sequence_{int(s):02d}_{cam}", trip, paths,  # type: ignore[arg-type]
+                               str(seq_dir / "calib.txt"), cam))
+    return out
+
+
+def _odometry_poses(root: Path, seq: str) -> np.ndarray | None:
+    """``poses/XX.txt`` as (F, 4, 4) camera-to-world, or None when absent."""
+    path = root / "poses" / f"{int(seq):02d}.txt"
+    if not path.is_file():
+        return None
+    rows = np.loadtxt(path, ndmin=2)
+    if rows.shape[1] != 12:
+        raise ValueError(f"{path}: expected 12 numbers a line, got {rows.shape[1]}")
+    T = np.tile(np.eye(4), (len(rows), 1, 1))
+    T[:, :3, :] = rows.reshape(-1, 3, 4)
+    return T
+
+
+# ----------------------------------------------------------------------------- workers
+
+
+def _atomic_write_png(path: Path, image: np.ndarray) -> None:
+    tmp = path.with_name(path.stem + ".tmp.png")
+    if not cv2.imwrite(str(tmp), image):
+        raise OSError(f"could not write {tmp}")
+    os.replace(tmp, path)
+
+
+def _resize_job(job: tuple[str, str, int, int]) -> tuple[str, bool]:
+    src, dst, h, w = job
+    if os.path.exists(dst):
+        return dst, False
+    img = cv2.imread(src, cv2.IMREAD_COLOR)
+    if img is None:
+        raise FileNotFoundError(f"image {src} is missing or unreadable")
+    # INTER_AREA averages over each output pixel's footprint: no aliasing of the fine textures
+    # SIFT would otherwise detect as spurious high-frequency keypoints.
+    small = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+    _atomic_write_png(Path(dst), small)
+    return dst, True
+
+
+def _mean_flow(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean magnitude of the dense Farneback optical flow from grey ``a`` to ``b`` (pixels)."""
+    flow = cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0)
+    return float(np.linalg.norm(flow, axis=2).mean())
+
+
+# Per-process cache of the last frames' SIFT features: consecutive snippets of a video share two
+# of their three frames, and jobs reach a worker in contiguous chunks, so each frame is detected
+# about once instead of three times. Bounded and keyed by path and parameters; never shared.
+_FEATURES: dict[tuple[str, float, int], Features] = {}
+
+
+def _cached_features(path: str, img: np.ndarray, config: MatchConfig) -> Features:
+    key = (path, config.contrast_threshold, config.max_keypoints)
+    if key not in _FEATURES:
+        if len(_FEATURES) >= 6:
+            _FEATURES.pop(next(iter(_FEATURES)))
+        _FEATURES[key] = detect(img, config)
+    return _FEATURES[key]
+
+
+def _match_job(job: tuple[str, tuple[str, str, str], dict]) -> tuple[str, bool, list[int]]:
+    seq_dir, frames, cfg = job
+    out = Path(seq_dir) / "matches" / f"{frames[1]}.npz"
+    if out.exists():
+        return str(out), False, []
+    config = MatchConfig(**cfg)
+    imgs, feats = [], []
+    for f in frames:
+        path = str(Path(seq_dir) / f"{f}.png")
+        img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+        if img is None:
+            raise FileNotFoundError(f"resized frame {path} is missing")
+        imgs.append(img)
+        feats.append(_cached_features(path, img, config))
+    res = snippet_matches(*feats, config, diagnostics=True, shape=imgs[0].shape)
+    counts = np.array([[len(st[k]) for k in ("ratio", "ransac", "confirmed", "selected")]
+                       for st in res.stages], np.int64)
+    flow = np.array([_mean_flow(imgs[1], imgs[0]), _mean_flow(imgs[1], imgs[2])], np.float32)
+    tmp = out.with_name(out.stem + ".tmp.npz")
+    np.savez_compressed(tmp, matches=res.matches, valid=res.valid,
+                        num_keypoints=np.array(res.num_keypoints, np.int64),
+                        stage_counts=counts, flow=flow)
+    os.replace(tmp, out)
+    return str(out), True, counts[:, 3].tolist()
+
+
+def _worker_init() -> None:
+    # One OpenCV thread per process: the pool already uses every core.
+    cv2.setNumThreads(1)
+
+
+def _run(fn, jobs: list, workers: int, desc: str, quiet: bool) -> list:
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(jobs), desc=desc, disable=quiet, file=sys.stderr, dynamic_ncols=True)
+    results = []
+    if workers <= 1 or len(jobs) <= 1:
+        _worker_init()
+        for j in jobs:
+            results.append(fn(j))
+            bar.update()
+    else:
+        # "spawn" is safe with threaded parents (torch, tqdm) and behaves alike on every platform.
+        with get_context("spawn").Pool(workers, initializer=_worker_init) as pool:
+            for r in pool.imap_unordered(fn, jobs, chunksize=max(1, len(jobs) // (8 * workers))):
+                results.append(r)
+                bar.update()
+    bar.close()
+    return results
+
+
+# ----------------------------------------------------------------------------- driver
+
+
+def prepare(
+    snippets: Sequence[Snippet],
+    out: str | os.PathLike,
+    *,
+    height: int = 128,
+    width: int = 416,
+    config: MatchConfig | None = None,
+    workers: int = 1,
+    static_threshold: float = 0.0,
+    odometry_root: str | os.PathLike | None = None,
+    quiet: bool = False,
+) -> dict:
+    """Write the dump for ``snippets`` under ``out`` (layout in the module docstring).
+
+    Args:
+        snippets: from :func:`raw_snippets` or :func:`odometry_snippets`.
+        out: dump directory (created).
+        height, width: training resolution.
+        config: match parameters (``max_matches`` = N of the stored arrays).
+        workers: processes; ``<= 1`` runs in this process.
+        static_threshold: drop snippets whose mean optical flow (training-resolution pixels,
+            target to either neighbour) is below this (SfMLearner's static-frame removal);
+            ``0`` keeps every snippet. The flow is stored in every match file, so changing the
+            threshold needs only a re-run, which recomputes nothing.
+        odometry_root: the odometry root, to copy ``poses/XX.txt`` into ``<seq>/poses.txt``.
+        quiet: no progress bars.
+
+    Returns:
+        The summary written to ``meta.json`` (counts, skipped files, timings in seconds).
+    """
+    config = config or MatchConfig()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    seqs: dict[str, Snippet] = {}
+    frames: dict[tuple[str, str], str] = {}
+    for s in snippets:
+        seqs.setdefault(s.seq, s)
+        for stem, path in zip(s.frames, s.paths, strict=True):
+            frames[(s.seq, stem)] = path
+    for seq, s in seqs.items():
+        d = out / seq
+        (d / "matches").mkdir(parents=True, exist_ok=True)
+        cam_file = d / "cam.txt"
+        if not cam_file.exists():
+            first = cv2.imread(s.paths[1], cv2.IMREAD_UNCHANGED)
+            if first is None:
+                raise FileNotFoundError(f"image {s.paths[1]} is missing or unreadable")
+            h0, w0 = first.shape[:2]
+            K = scale_intrinsics_np(camera_matrix(s.calib, s.cam), width / w0, height / h0)
+            np.savetxt(cam_file, K, fmt="%.8f")
+        if odometry_root is not None:
+            poses = _odometry_poses(Path(odometry_root), seq.split("_")[1])
+            if poses is not None and not (d / "poses.txt").exists():
+                with open(d / "poses.txt", "w") as fh:
+                    for i, T in enumerate(poses):
+                        stem = f"{i:06d}"
+                        fh.write(stem + " " + " ".join(f"{v:.9e}" for v in T[:3].ravel()) + "\n")
+    timings["list"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    jobs = [(p, str(out / seq / f"{stem}.png"), height, width) for (seq, stem), p in frames.items()]
+    res = _run(_resize_job, jobs, workers, "resize", quiet)
+    resized = sum(r[1] for r in res)
+    timings["resize"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    cfg = asdict(config)
+    mjobs = [(str(out / s.seq), s.frames, cfg) for s in snippets]
+    res = _run(_match_job, mjobs, workers, "matches", quiet)
+    matched = sum(r[1] for r in res)
+    timings["matches"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    kept, static, counts = [], 0, []
+    for s in snippets:
+        with np.load(out / s.seq / "matches" / f"{s.frames[1]}.npz") as z:
+            flow = z["flow"]
+            if z["valid"].shape[1] != config.max_matches:
+                raise ValueError(
+                    f"{out / s.seq}: stored matches have N={z['valid'].shape[1]}, expected "
+                    f"{config.max_matches}; use a new --out for a different --matches"
+                )
+            n_valid = z["valid"].sum(1)
+        if float(flow.min()) < static_threshold:
+            static += 1
+            continue
+        kept.append(f"{s.seq} {' '.join(s.frames)}")
+        counts.append(n_valid)
+    kept.sort()
+    tmp = out / "snippets.txt.tmp"
+    tmp.write_text("".join(k + "\n" for k in kept))
+    os.replace(tmp, out / "snippets.txt")
+    timings["index"] = time.perf_counter() - t0
+
+    c = np.array(counts).reshape(-1, 2)
+    summary = {
+        "height": height,
+        "width": width,
+        "match_config": cfg,
+        "static_threshold": static_threshold,
+        "snippets": len(kept),
+        "static_removed": static,
+        "frames_resized": resized,
+        "frames_skipped": len(jobs) - resized,
+        "matches_computed": matched,
+        "matches_skipped": len(mjobs) - matched,
+        "matches_per_pair_mean": c.mean(0).tolist() if len(c) else [0.0, 0.0],
+        "matches_per_pair_min": c.min(0).tolist() if len(c) else [0, 0],
+        "timings_s": timings,
+    }
+    (out / "meta.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def main(argv: Sequence[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(prog="python -m examples.kitti.prepare", description=__doc__.split(
+        "\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--raw", help="KITTI raw root (<date>/<date>_drive_XXXX_sync/...)")
+    src.add_argument("--odometry", help="KITTI odometry root (sequences/XX/image_2, poses/)")
+    p.add_argument("--split", help="Eigen-format split of target frames (raw); default: all frames")
+    p.add_argument("--sequences", nargs="+", default=["09", "10"], help="odometry sequences")
+    p.add_argument("--cams", nargs="+", default=["02"], help="raw cameras used without --split")
+    p.add_argument("--exclude", action="append", default=[],
+                   help="split file whose drives are left out (repeatable), e.g. Eigen test files")
+    p.add_argument("--eigen-exclude", action=argparse.BooleanOptionalAction, default=None,
+                   help="leave out the 28 Eigen test drives (default: on without --split)")
+    p.add_argument("--out", required=True, help="dump directory")
+    p.add_argument("--height", type=int, default=128)
+    p.add_argument("--width", type=int, default=416)
+    p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 2) - 1))
+    p.add_argument("--matches", type=int, default=100, help="matches per pair (N)")
+    p.add_argument("--ratio", type=float, default=MatchConfig.ratio)
+    p.add_argument("--ransac", default=MatchConfig.ransac)
+    p.add_argument("--ransac-threshold", type=float, default=MatchConfig.ransac_threshold)
+    p.add_argument("--tol", type=float, default=MatchConfig.tol, help="three-view tolerance (px)")
+    p.add_argument("--static-threshold", type=float, default=0.0,
+                   help="drop snippets with mean optical flow below this (px); 0 keeps all")
+    p.add_argument("--quiet", action="store_true")
+    a = p.parse_args(argv)
+    config = MatchConfig(max_matches=a.matches, ratio=a.ratio, ransac=a.ransac,
+                         ransac_threshold=a.ransac_threshold, tol=a.tol)
+    if a.raw:
+        exclude: set[str] = set()
+        for f in a.exclude:
+            exclude |= drives_in_split(f)
+        if a.eigen_exclude or (a.eigen_exclude is None and a.split is None):
+            exclude |= set(EIGEN_TEST_DRIVES)
+        snippets = raw_snippets(a.raw, a.split, cams=a.cams, exclude=exclude)
+        odo = None
+    else:
+        snippets = odometry_snippets(a.odometry, a.sequences)
+        odo = a.odometry
+    if not snippets:
+        p.error("no snippet found (check --raw/--odometry, --split and the exclusions)")
+    summary = prepare(snippets, a.out, height=a.height, width=a.width, config=config,
+                      workers=a.workers, static_threshold=a.static_threshold,
+                      odometry_root=odo, quiet=a.quiet)
+    t = summary["timings_s"]
+    print(
+        f"{summary['snippets']} snippets ({summary['static_removed']} static removed) in {a.out}; "
+        f"frames resized {summary['frames_resized']} (skipped {summary['frames_skipped']}), "
+        f"matches computed {summary['matches_computed']} (skipped {summary['matches_skipped']}); "
+        f"matches/pair mean {summary['matches_per_pair_mean']} min "
+        f"{summary['matches_per_pair_min']}; time resize {t['resize']:.1f}s "
+        f"matches {t['matches']:.1f}s"
+    )
+    return summary
+
+
+if __name__ == "__main__":
+    main()
