@@ -1,0 +1,193 @@
+"""Pinhole camera: pixel grids, back-projection, projection and intrinsics scaling.
+
+Conventions (DESIGN §2): pixel coordinates are ``(x, y) = (column, row)`` with **pixel centres
+at integers**, so an image of width ``W`` spans ``x ∈ [0, W − 1]``. Intrinsics are upper
+triangular pinhole matrices ``K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` of shape ``(B, 3, 3)``
+or ``(3, 3)`` (shared by the batch). Points and depths are in the camera frame, ``z`` forward.
+
+Points behind the camera (``z ≤ eps``) are never projected "mirrored": :func:`project` gives them
+the pixel coordinates ``(BEHIND_CAMERA, BEHIND_CAMERA) = (−1e4, −1e4)``, far outside any image,
+with zero (finite) gradients.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from geomloss._checks import check_tensor
+
+__all__ = ["BEHIND_CAMERA", "pixel_grid", "backproject", "project", "scale_intrinsics"]
+
+#: Pixel coordinate given to both ``x`` and ``y`` of points with ``z ≤ eps``: negative, so it is
+#: outside every image, and exactly representable in float16/bfloat16/float32/float64.
+BEHIND_CAMERA: float = -1.0e4
+
+
+def _check_K(K: object, name: str, batch: int, like: torch.Tensor) -> torch.Tensor:
+    """Accept ``(3, 3)`` (shared) or ``(B, 3, 3)`` intrinsics; return them as ``(B|1, 3, 3)``."""
+    if isinstance(K, torch.Tensor) and K.dim() == 2:
+        check_tensor(K, name, (3, 3), like=like)
+        return K.unsqueeze(0)
+    check_tensor(K, name, (batch, 3, 3), like=like)
+    return K  # type: ignore[return-value]
+
+
+def pixel_grid(
+    height: int,
+    width: int,
+    *,
+    dtype: torch.dtype | None = None,
+    device: torch.device | str | None = None,
+) -> torch.Tensor:
+    """Homogeneous pixel coordinates ``p̃ = (x, y, 1)`` of every pixel centre.
+
+    ``grid[:, i, j] = (j, i, 1)``: ``x`` is the column, ``y`` the row, centres at integers.
+
+    Args:
+        height: number of rows ``H`` (≥ 1).
+        width: number of columns ``W`` (≥ 1).
+        dtype: floating dtype (default: torch's default dtype).
+        device: device of the result.
+
+    Returns:
+        ``(3, H, W)`` tensor.
+
+    Example:
+        >>> g = pixel_grid(2, 3)
+        >>> g.shape
+        torch.Size([3, 2, 3])
+        >>> g[:, 1, 2].tolist()
+        [2.0, 1.0, 1.0]
+    """
+    for value, name in ((height, "height"), (width, "width")):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{name}: expected a positive int, got {value!r}")
+    dtype = dtype if dtype is not None else torch.get_default_dtype()
+    if not dtype.is_floating_point:
+        raise TypeError(f"dtype: expected a floating-point dtype, got {dtype}")
+    xs = torch.arange(width, dtype=dtype, device=device).expand(height, width)
+    ys = torch.arange(height, dtype=dtype, device=device).unsqueeze(1).expand(height, width)
+    return torch.stack((xs, ys, torch.ones_like(xs)), dim=0)
+
+
+def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
+    """Lift every pixel to a 3-D point in the camera frame: ``X = D(p) · K⁻¹ p̃``.
+
+    The inverse of ``K`` is taken without error checking (``torch.linalg.inv_ex``), so the call
+    never synchronises with the device; a singular ``K`` gives non-finite points.
+
+    Args:
+        depth: ``(B, 1, H, W)`` depth (``z`` of the point, not its distance to the centre).
+        K: ``(B, 3, 3)`` or ``(3, 3)`` intrinsics.
+
+    Returns:
+        ``(B, 3, H, W)`` points ``(X, Y, Z)`` with ``Z = depth``.
+
+    Example:
+        >>> K = torch.tensor([[100.0, 0.0, 2.0], [0.0, 100.0, 1.0], [0.0, 0.0, 1.0]])
+        >>> X = backproject(torch.full((1, 1, 3, 5), 50.0), K)
+        >>> X.shape
+        torch.Size([1, 3, 3, 5])
+        >>> X[0, :, 1, 4].tolist()  # pixel (x=4, y=1): 2 px right of the centre, at z = 50
+        [1.0, 0.0, 50.0]
+    """
+    check_tensor(depth, "depth", (None, 1, None, None))
+    B, _, H, W = depth.shape
+    K = _check_K(K, "K", B, depth)
+    K_inv = torch.linalg.inv_ex(K).inverse  # (B|1, 3, 3)
+    rays = torch.matmul(K_inv, pixel_grid(H, W, dtype=depth.dtype, device=depth.device).view(3, -1))
+    return (rays * depth.view(B, 1, H * W)).view(B, 3, H, W)
+
+
+def project(
+    points: torch.Tensor, K: torch.Tensor, eps: float = 1e-3
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Project camera-frame points to pixels: ``p = π(K X) = ((K X)_x / Z, (K X)_y / Z)``.
+
+    Points with ``Z ≤ eps`` (behind or too close to the camera) are **not** projected: their
+    pixel coordinates are ``(BEHIND_CAMERA, BEHIND_CAMERA) = (−1e4, −1e4)``, outside every
+    image, so a point behind the camera can never land "mirrored" inside the image. The division
+    uses a "double where" (the divisor is replaced by 1 where ``Z ≤ eps`` before dividing), so
+    forward and backward stay finite everywhere; the gradient of those pixels is zero. Only the
+    first two rows of ``K`` are used (its last row is ``(0, 0, 1)``).
+
+    Args:
+        points: ``(B, 3, H, W)`` points in the camera frame.
+        K: ``(B, 3, 3)`` or ``(3, 3)`` intrinsics.
+        eps: the smallest depth that is projected (``Z > eps``), in the points' units.
+
+    Returns:
+        ``pixels`` ``(B, 2, H, W)`` as ``(x, y)``, and ``z`` ``(B, 1, H, W)`` (the points' ``Z``).
+
+    Example:
+        >>> K = torch.tensor([[100.0, 0.0, 2.0], [0.0, 100.0, 1.0], [0.0, 0.0, 1.0]])
+        >>> X = torch.tensor([0.04, 0.0, 2.0]).view(1, 3, 1, 1)
+        >>> pixels, z = project(torch.cat((X, -X), dim=3), K)  # in front, behind
+        >>> pixels[0, :, 0].round(decimals=4).tolist()
+        [[4.0, -10000.0], [1.0, -10000.0]]
+        >>> z[0, 0, 0].tolist()
+        [2.0, -2.0]
+    """
+    check_tensor(points, "points", (None, 3, None, None))
+    if not isinstance(eps, int | float) or isinstance(eps, bool):
+        raise TypeError(f"eps: expected a number, got {type(eps).__name__}")
+    B, _, H, W = points.shape
+    K = _check_K(K, "K", B, points)
+    flat = points.reshape(B, 3, H * W)
+    xy = torch.matmul(K[:, :2, :], flat)  # (B, 2, HW): homogeneous x, y (z is Z since K[2]=e3)
+    z = flat[:, 2:3]
+    front = z > eps
+    # Double where: the division never sees Z ≤ eps, so no inf/NaN reaches the backward pass.
+    z_safe = torch.where(front, z, torch.ones_like(z))
+    pixels = torch.where(front, xy / z_safe, torch.full_like(xy, BEHIND_CAMERA))
+    return pixels.view(B, 2, H, W), z.view(B, 1, H, W)
+
+
+def scale_intrinsics(
+    K: torch.Tensor, sx: float | torch.Tensor, sy: float | torch.Tensor
+) -> torch.Tensor:
+    """Intrinsics of an image resized by factors ``sx`` (width) and ``sy`` (height).
+
+    With pixel centres at integers, a resize that maps pixel *edges* to edges — ``cv2.resize``,
+    ``F.interpolate(..., align_corners=False)``, ``antialias`` or ``"area"`` — sends a pixel
+    ``x`` of the original to ``x' = sx·(x + 0.5) − 0.5`` (likewise ``y``), i.e. ``K' = S K`` with::
+
+        S = [[sx, 0, (sx − 1)/2], [0, sy, (sy − 1)/2], [0, 0, 1]]
+        fx' = sx·fx,   s' = sx·s,   cx' = sx·(cx + 0.5) − 0.5
+        fy' = sy·fy,                cy' = sy·(cy + 0.5) − 0.5
+
+    where ``sx = W'/W`` and ``sy = H'/H``. monodepth2 and SfMLearner instead multiply ``cx`` by
+    ``sx``, which is off by ``(sx − 1)/2`` pixels (−0.25 px at half resolution, −0.375 px at a
+    quarter); that is the convention of pixel *corners* at integers.
+
+    Args:
+        K: ``(..., 3, 3)`` intrinsics.
+        sx: width factor ``W'/W`` (> 0), a number or a tensor broadcastable to ``K.shape[:-2]``.
+        sy: height factor ``H'/H`` (> 0), likewise.
+
+    Returns:
+        ``(..., 3, 3)`` intrinsics of the resized image.
+
+    Example:
+        >>> K = torch.tensor([[100.0, 0.0, 207.5], [0.0, 100.0, 63.5], [0.0, 0.0, 1.0]])
+        >>> scale_intrinsics(K, 0.5, 0.5).tolist()  # the exact image centre stays the centre
+        [[50.0, 0.0, 103.5], [0.0, 50.0, 31.5], [0.0, 0.0, 1.0]]
+    """
+    check_tensor(K, "K", ("...", 3, 3))
+    factors = []
+    for value, name in ((sx, "sx"), (sy, "sy")):
+        if isinstance(value, torch.Tensor):
+            check_tensor(value, name, like=K)
+            factors.append(value)
+        elif isinstance(value, int | float) and not isinstance(value, bool):
+            if not value > 0:
+                raise ValueError(f"{name}: expected a positive value, got {value}")
+            factors.append(torch.tensor(float(value), dtype=K.dtype, device=K.device))
+        else:
+            raise TypeError(f"{name}: expected a number or a tensor, got {type(value).__name__}")
+    fx, fy = torch.broadcast_tensors(*factors)
+    zero, one = torch.zeros_like(fx), torch.ones_like(fx)
+    S = torch.stack(
+        (fx, zero, 0.5 * (fx - 1), zero, fy, 0.5 * (fy - 1), zero, zero, one), dim=-1
+    ).unflatten(-1, (3, 3))
+    return torch.matmul(S, K)

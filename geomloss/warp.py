@@ -1,0 +1,257 @@
+"""Inverse warping (paper Eq. 1): resample a source image into the target view.
+
+For every target pixel ``p_t`` with depth ``D_t(p_t)`` and the pose ``T_st = [R | t]`` (target
+frame → source frame, DESIGN §2)::
+
+    p_s ~ K_s (R · D_t(p_t) · K_t⁻¹ p̃_t + t) = D_t(p_t) · (K_s R K_t⁻¹) p̃_t + K_s t
+
+so the whole geometry is two small per-batch matrices, ``M = K_s R K_t⁻¹`` (3×3) and
+``b = K_s t`` (3×1). ``M p̃`` over the pixel grid is separable (``x·M[:, 0] + y·M[:, 1] + M[:, 2]``),
+so no homogeneous pixel grid is ever materialised; one multiply-add by the depth gives the
+homogeneous source coordinates ``h``, one division their pixels, one multiply-add the normalised
+``grid_sample`` grid (``2x/(W_s − 1) − 1``, ``align_corners=True``), written directly in the
+``(B, H, W, 2)`` layout ``grid_sample`` reads. The backward pass of this geometry is written by
+hand (a ``torch.autograd.Function``; first-order gradients), which roughly halves the number of
+full-resolution passes compared with autograd's generic one.
+
+The validity mask is analytic: ``p_s`` inside ``[0, W_s − 1] × [0, H_s − 1]`` (with a slack of
+``1e-3`` px that absorbs float32 rounding of ``K_s K_t⁻¹``) **and** ``z_s > eps``. Points with
+``z_s ≤ eps`` are never projected "mirrored": their pixels are
+``(BEHIND_CAMERA, BEHIND_CAMERA) = (−1e4, −1e4)`` with zero gradient.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import torch
+import torch.nn.functional as F
+
+from geomloss._checks import check_choice, check_tensor
+from geomloss.pinhole import BEHIND_CAMERA, _check_K
+
+__all__ = ["WarpResult", "inverse_warp", "sample"]
+
+_PADDINGS = ("zeros", "border")
+#: Slack (pixels) of the in-bounds test: the identity warp computes ``K K⁻¹`` in floating point,
+#: which puts the last column at ``W − 1 + O(1e-5)`` px in float32.
+_BOUNDS_SLACK = 1e-3
+
+
+class WarpResult(NamedTuple):
+    """Result of :func:`inverse_warp` (an immutable named tuple).
+
+    Attributes:
+        image: ``(B, C, H, W)`` the source resampled into the target view.
+        valid: ``(B, 1, H, W)`` bool, ``p_s`` inside the source image and ``z_s > eps``.
+        pixels: ``(B, 2, H, W)`` the target pixels' coordinates ``(x, y)`` in the source image
+            (``(−1e4, −1e4)`` where ``z_s ≤ eps``).
+        projected_depth: ``(B, 1, H, W)`` ``z`` of the target points in the source frame.
+
+    Example:
+        >>> r = WarpResult(*(torch.zeros(1),) * 4)
+        >>> r._fields
+        ('image', 'valid', 'pixels', 'projected_depth')
+    """
+
+    image: torch.Tensor
+    valid: torch.Tensor
+    pixels: torch.Tensor
+    projected_depth: torch.Tensor
+
+
+def _scale(height: int, width: int, like: torch.Tensor) -> torch.Tensor:
+    """``(2/(W − 1), 2/(H − 1))`` as a device tensor, built by fills (no host→device copy)."""
+    scale = like.new_empty(2)
+    scale[0] = 2.0 / (width - 1)
+    scale[1] = 2.0 / (height - 1)
+    return scale
+
+
+class _WarpGeometry(torch.autograd.Function):
+    """``(M, b, D) -> (pixels, grid, z, valid)`` in the ``(B, H, W, ·)`` layout.
+
+    ``h = D · (M p̃) + b``, ``pixels = h_xy / h_z`` (sentinel where ``h_z ≤ eps``),
+    ``grid = pixels · scale − 1``. Hand-written backward: with ``r = 1/h_z`` (0 behind the
+    camera) and ``G = ∂L/∂pixels`` (including ``scale · ∂L/∂grid``),
+    ``∂L/∂h = (r G_x, r G_y, −r (G · pixels) + ∂L/∂z)``; then ``∂L/∂D = ∂L/∂h · M p̃``,
+    ``∂L/∂b = Σ ∂L/∂h`` and ``∂L/∂M = Σ D ∂L/∂h p̃ᵀ``.
+    """
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: Any,
+        M: torch.Tensor,
+        b: torch.Tensor,
+        depth: torch.Tensor,
+        src_height: int,
+        src_width: int,
+        eps: float,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        B, _, H, W = depth.shape
+        xs = torch.arange(W, dtype=depth.dtype, device=depth.device)
+        ys = torch.arange(H, dtype=depth.dtype, device=depth.device)
+        # M p̃ = x·M[:, 0] + (y·M[:, 1] + M[:, 2]): a (B,1,W,3) row plus a (B,H,1,3) column.
+        q = torch.addcmul(M[:, None, None, :, 2], ys.view(1, H, 1, 1), M[:, None, None, :, 1])
+        q = q + xs.view(1, 1, W, 1) * M[:, None, None, :, 0]
+        h = torch.addcmul(b.view(B, 1, 1, 3), q, depth.view(B, H, W, 1))
+        z = h[..., 2:]
+        front = z > eps
+        # 1/z where z > eps, else 1/inf = 0: no division ever sees z ≤ eps.
+        r = torch.where(front, z, torch.inf).reciprocal()
+        pixels = torch.where(front, h[..., :2] * r, BEHIND_CAMERA)
+        scale = _scale(src_height, src_width, depth)
+        grid = torch.addcmul(scale.new_full((2,), -1.0), pixels, scale)
+        bound = scale * _BOUNDS_SLACK + 1.0
+        valid = (grid.abs() <= bound).all(dim=-1, keepdim=True) & front
+        ctx.save_for_backward(M, depth, q, r, pixels, scale, xs, ys)
+        ctx.set_materialize_grads(False)
+        ctx.mark_non_differentiable(valid)
+        return pixels, grid, z, valid
+
+    @staticmethod
+    def backward(  # type: ignore[override]
+        ctx: Any,
+        g_pixels: torch.Tensor | None,
+        g_grid: torch.Tensor | None,
+        g_z: torch.Tensor | None,
+        _g_valid: torch.Tensor | None,
+    ) -> tuple[torch.Tensor | None, ...]:
+        M, depth, q, r, pixels, scale, xs, ys = ctx.saved_tensors
+        B, _, H, W = depth.shape
+        G = None if g_grid is None else g_grid * scale
+        if g_pixels is not None:
+            G = g_pixels if G is None else G + g_pixels
+        if G is None and g_z is None:
+            return None, None, None, None, None, None
+        if G is None:
+            gh = F.pad(g_z, (2, 0))
+        else:
+            a_xy = G * r  # r = 0 behind the camera: no gradient through the sentinel
+            a_z = -(a_xy * pixels).sum(dim=-1, keepdim=True)
+            if g_z is not None:
+                a_z = a_z + g_z
+            gh = torch.cat((a_xy, a_z), dim=-1)  # ∂L/∂h, (B, H, W, 3)
+        need_M, need_b, need_D = ctx.needs_input_grad[:3]
+        g_M = g_b = g_D = None
+        if need_D:
+            g_D = (gh * q).sum(dim=-1).view(B, 1, H, W)
+        if need_b:
+            g_b = gh.sum(dim=(1, 2))
+        if need_M:
+            dgh = gh * depth.view(B, H, W, 1)
+            per_row = dgh.sum(dim=2)  # (B, H, 3)
+            col0 = torch.matmul(xs, dgh.sum(dim=1))  # Σ x ∂L/∂(Dq), (B, 3)
+            col1 = torch.matmul(ys, per_row)
+            col2 = per_row.sum(dim=1)
+            g_M = torch.stack((col0, col1, col2), dim=-1)
+        return g_M, g_b, g_D, None, None, None
+
+
+def inverse_warp(
+    source: torch.Tensor,
+    depth_target: torch.Tensor,
+    T_st: torch.Tensor,
+    K_target: torch.Tensor,
+    K_source: torch.Tensor | None = None,
+    padding: str = "zeros",
+    eps: float = 1e-3,
+) -> WarpResult:
+    """Synthesise the target view from a source image, the target depth and the pose (Eq. 1).
+
+    ``p_s ~ K_s (R_st D_t(p_t) K_t⁻¹ p̃_t + t_st)``; the result's ``image`` is the source sampled
+    bilinearly at ``p_s`` (``grid_sample``, ``align_corners=True``, ``2x/(W_s − 1) − 1``).
+    ``valid`` is ``p_s ∈ [0, W_s − 1] × [0, H_s − 1]`` (±1e-3 px) **and** ``z_s > eps``; points
+    at ``z_s ≤ eps`` get pixels ``(−1e4, −1e4)`` (never a mirrored projection) and their
+    ``image`` value is the padding's (0 for ``"zeros"``, the source's top-left pixel for
+    ``"border"``). Forward and backward are finite everywhere (double-where).
+
+    ``source`` may have any number of channels: resample every source-frame map (image, depth,
+    features, …) in **one** call by stacking them along ``C`` — one ``grid_sample`` is cheaper than
+    several (DESIGN §8). Source and target sizes may differ (``K_source`` then describes the
+    source resolution). Gradients flow to ``source``, ``depth_target``, ``T_st`` and both ``K``.
+
+    Args:
+        source: ``(B, C, H_s, W_s)`` source image (``H_s, W_s ≥ 2``).
+        depth_target: ``(B, 1, H, W)`` depth of the target view.
+        T_st: ``(B, 4, 4)`` pose mapping target-frame points into the source frame.
+        K_target: ``(B, 3, 3)`` or ``(3, 3)`` intrinsics of the target view.
+        K_source: ``(B, 3, 3)`` or ``(3, 3)`` intrinsics of the source view (default
+            ``K_target``).
+        padding: ``"zeros"`` or ``"border"`` (``grid_sample``'s padding outside the source).
+        eps: smallest source-frame depth ``z_s`` that is projected.
+
+    Returns:
+        :class:`WarpResult` with ``image`` ``(B, C, H, W)``, ``valid`` ``(B, 1, H, W)`` bool,
+        ``pixels`` ``(B, 2, H, W)`` and ``projected_depth`` ``(B, 1, H, W)``.
+
+    Example:
+        >>> K = torch.tensor([[50.0, 0.0, 3.5], [0.0, 50.0, 2.5], [0.0, 0.0, 1.0]])
+        >>> source = torch.arange(48.0).view(1, 1, 6, 8)
+        >>> depth = torch.full((1, 1, 6, 8), 10.0)
+        >>> T = torch.eye(4).unsqueeze(0)
+        >>> T[0, 0, 3] = -0.2  # shifts every point by fx·tx/z = −1 px in the source
+        >>> out = inverse_warp(source, depth, T, K)
+        >>> out.image[0, 0, 0].round().tolist()
+        [0.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+        >>> out.valid[0, 0, 0].tolist()
+        [False, True, True, True, True, True, True, True]
+    """
+    sizes: dict[str, int] = {}
+    check_tensor(source, "source", ("B", None, None, None), sizes=sizes)
+    check_tensor(depth_target, "depth_target", ("B", 1, None, None), like=source, sizes=sizes)
+    check_tensor(T_st, "T_st", ("B", 4, 4), like=source, sizes=sizes)
+    check_choice(padding, "padding", _PADDINGS)
+    if not isinstance(eps, int | float) or isinstance(eps, bool):
+        raise TypeError(f"eps: expected a number, got {type(eps).__name__}")
+    B, _, H_s, W_s = source.shape
+    if H_s < 2 or W_s < 2:
+        raise ValueError(f"source: expected H_s, W_s >= 2, got {tuple(source.shape)}")
+    K_t = _check_K(K_target, "K_target", B, source)
+    K_s = K_t if K_source is None else _check_K(K_source, "K_source", B, source)
+
+    # The two per-batch matrices of DESIGN §8 (3×3 work, negligible next to the image).
+    K_t_inv = torch.linalg.inv_ex(K_t).inverse  # no error check: no host sync
+    M = torch.matmul(torch.matmul(K_s, T_st[:, :3, :3]), K_t_inv)
+    b = torch.matmul(K_s, T_st[:, :3, 3:]).squeeze(-1)
+    pixels, grid, z, valid = _WarpGeometry.apply(M, b, depth_target, H_s, W_s, float(eps))
+    image = F.grid_sample(source, grid, mode="bilinear", padding_mode=padding, align_corners=True)
+    return WarpResult(
+        image=image,
+        valid=valid.permute(0, 3, 1, 2),
+        pixels=pixels.permute(0, 3, 1, 2),
+        projected_depth=z.permute(0, 3, 1, 2),
+    )
+
+
+def sample(tensor: torch.Tensor, pixels: torch.Tensor, padding: str = "zeros") -> torch.Tensor:
+    """Bilinearly resample a map at pixel coordinates (e.g. a source depth at ``out.pixels``).
+
+    Same convention as :func:`inverse_warp`: pixel centres at integers, ``grid_sample`` with
+    ``align_corners=True`` and ``2x/(W_s − 1) − 1``. Prefer stacking maps into one
+    :func:`inverse_warp` call; use this for maps that are only known later.
+
+    Args:
+        tensor: ``(B, C, H_s, W_s)`` the map to sample (``H_s, W_s ≥ 2``).
+        pixels: ``(B, 2, H, W)`` coordinates ``(x, y)`` in ``tensor``'s pixels.
+        padding: ``"zeros"`` or ``"border"``.
+
+    Returns:
+        ``(B, C, H, W)`` the sampled map.
+
+    Example:
+        >>> t = torch.arange(12.0).view(1, 1, 3, 4)
+        >>> p = torch.tensor([1.5, 1.0]).view(1, 2, 1, 1)  # halfway between (1, 1) and (2, 1)
+        >>> sample(t, p).flatten().tolist()
+        [5.5]
+    """
+    sizes: dict[str, int] = {}
+    check_tensor(tensor, "tensor", ("B", None, None, None), sizes=sizes)
+    check_tensor(pixels, "pixels", ("B", 2, None, None), like=tensor, sizes=sizes)
+    check_choice(padding, "padding", _PADDINGS)
+    H_s, W_s = tensor.shape[-2:]
+    if H_s < 2 or W_s < 2:
+        raise ValueError(f"tensor: expected H_s, W_s >= 2, got {tuple(tensor.shape)}")
+    scale = _scale(H_s, W_s, tensor)
+    grid = torch.addcmul(scale.new_full((2,), -1.0), pixels.permute(0, 2, 3, 1), scale)
+    return F.grid_sample(tensor, grid, mode="bilinear", padding_mode=padding, align_corners=True)

@@ -1,0 +1,246 @@
+"""Tests for geomloss.pinhole: NumPy references, round trips, resize convention, gradients."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from hypothesis import given
+from hypothesis import strategies as st
+
+from geomloss.pinhole import BEHIND_CAMERA, backproject, pixel_grid, project, scale_intrinsics
+from tests.conftest import TOLERANCES
+from tests.reference.warp_ref import (
+    BEHIND,
+    backproject_ref,
+    pixel_grid_ref,
+    project_ref,
+    scale_intrinsics_ref,
+)
+
+DTYPES = [torch.float32, torch.float64]
+
+
+def random_K(rng: np.random.Generator, batch: int | None, W: int, H: int) -> np.ndarray:
+    """Random upper-triangular pinhole K (small skew), (batch, 3, 3) or (3, 3) when batch=None."""
+    n = 1 if batch is None else batch
+    K = np.zeros((n, 3, 3))
+    K[:, 0, 0] = rng.uniform(0.5, 2.0, n) * W
+    K[:, 1, 1] = rng.uniform(0.5, 2.0, n) * W
+    K[:, 0, 1] = rng.uniform(-0.5, 0.5, n)
+    K[:, 0, 2] = rng.uniform(0.3, 0.7, n) * (W - 1)
+    K[:, 1, 2] = rng.uniform(0.3, 0.7, n) * (H - 1)
+    K[:, 2, 2] = 1.0
+    return K[0] if batch is None else K
+
+
+def t(x: np.ndarray, dtype: torch.dtype) -> torch.Tensor:
+    return torch.as_tensor(np.ascontiguousarray(x), dtype=dtype)
+
+
+sizes = st.tuples(st.integers(1, 3), st.integers(1, 5), st.integers(1, 6))  # (B, H, W)
+
+
+@given(st.integers(1, 6), st.integers(1, 7))
+def test_pixel_grid_matches_reference(H, W):
+    for dtype in DTYPES:
+        got = pixel_grid(H, W, dtype=dtype)
+        assert got.dtype == dtype and got.shape == (3, H, W)
+        np.testing.assert_array_equal(got.numpy(), pixel_grid_ref(H, W))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@given(size=sizes, shared=st.booleans(), seed=st.integers(0, 2**31 - 1))
+def test_backproject_matches_reference(dtype, size, shared, seed):
+    B, H, W = size
+    rng = np.random.default_rng(seed)
+    depth = rng.uniform(0.1, 50.0, (B, 1, H, W))
+    K = random_K(rng, None if shared else B, max(W, 2), max(H, 2))
+    got = backproject(t(depth, dtype), t(K, dtype))
+    assert got.shape == (B, 3, H, W) and got.dtype == dtype
+    torch.testing.assert_close(got, t(backproject_ref(depth, K), dtype), **TOLERANCES[dtype])
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@given(size=sizes, shared=st.booleans(), seed=st.integers(0, 2**31 - 1))
+def test_project_matches_reference_including_behind_camera(dtype, size, shared, seed):
+    B, H, W = size
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(-2.0, 2.0, (B, 3, H, W))
+    points[:, 2] = rng.uniform(-1.0, 5.0, (B, H, W))  # many points behind the camera
+    eps = 1e-3
+    # Keep z away from the eps switch, where float32 and float64 may disagree on the side.
+    points[:, 2] = np.where(np.abs(points[:, 2] - eps) < 1e-2, 1.0, points[:, 2])
+    K = random_K(rng, None if shared else B, max(W, 2), max(H, 2))
+    pix, z = project(t(points, dtype), t(K, dtype), eps=eps)
+    pix_ref, z_ref = project_ref(points, K, eps)
+    assert pix.shape == (B, 2, H, W) and z.shape == (B, 1, H, W)
+    torch.testing.assert_close(z, t(z_ref, dtype), **TOLERANCES[dtype])
+    # Near z = eps a pixel is huge; compare relative to its size.
+    torch.testing.assert_close(pix, t(pix_ref, dtype), atol=1e-3, rtol=1e-4)
+    behind = torch.from_numpy(points[:, 2:3] <= eps).expand(B, 2, H, W)
+    assert (pix[behind] == BEHIND_CAMERA).all()
+    assert torch.isfinite(pix).all()
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@given(size=sizes, seed=st.integers(0, 2**31 - 1))
+def test_backproject_project_round_trip(dtype, size, seed):
+    B, H, W = size
+    rng = np.random.default_rng(seed)
+    depth = t(rng.uniform(0.1, 80.0, (B, 1, H, W)), dtype)
+    K = t(random_K(rng, B, max(W, 2), max(H, 2)), dtype)
+    pix, z = project(backproject(depth, K), K)
+    torch.testing.assert_close(z, depth, **TOLERANCES[dtype])
+    grid = pixel_grid(H, W, dtype=dtype)[:2].expand(B, 2, H, W)
+    torch.testing.assert_close(pix, grid, atol=1e-3 if dtype == torch.float32 else 1e-9, rtol=0)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@given(
+    batch=st.integers(0, 3),
+    sx=st.floats(0.1, 4.0),
+    sy=st.floats(0.1, 4.0),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_scale_intrinsics_matches_reference(dtype, batch, sx, sy, seed):
+    rng = np.random.default_rng(seed)
+    K = random_K(rng, batch if batch else None, 100, 40)
+    got = scale_intrinsics(t(K, dtype), sx, sy)
+    torch.testing.assert_close(got, t(scale_intrinsics_ref(K, sx, sy), dtype), **TOLERANCES[dtype])
+    # Tensor factors broadcast over the batch.
+    if batch:
+        fx = rng.uniform(0.2, 3.0, batch)
+        got = scale_intrinsics(t(K, dtype), t(fx, dtype), sy)
+        want = np.stack([scale_intrinsics_ref(K[n], fx[n], sy) for n in range(batch)])
+        torch.testing.assert_close(got, t(want, dtype), **TOLERANCES[dtype])
+
+
+def _blob_centroid(image: np.ndarray) -> tuple[float, float]:
+    H, W = image.shape
+    ys, xs = np.mgrid[0:H, 0:W]
+    return float((image * xs).sum() / image.sum()), float((image * ys).sum() / image.sum())
+
+
+@pytest.mark.parametrize("factor", [0.5, 0.25, 2.0])
+@pytest.mark.parametrize("method", ["interpolate", "cv2_linear", "cv2_area"])
+def test_scale_intrinsics_against_an_actual_resize(factor, method):
+    """Render a point's image (a wide Gaussian blob), resize it, find the blob again."""
+    import cv2
+
+    H, W = 96, 128
+    K = torch.tensor([[90.0, 0.0, 61.3], [0.0, 85.0, 49.1], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    X = torch.tensor([0.31, -0.17, 2.0], dtype=torch.float64).view(1, 3, 1, 1)
+    px, py = project(X, K)[0].flatten().tolist()
+    sigma = 6.0 if factor < 1 else 3.0
+    ys, xs = np.mgrid[0:H, 0:W].astype(np.float64)
+    image = np.exp(-((xs - px) ** 2 + (ys - py) ** 2) / (2 * sigma**2))
+    size = (round(W * factor), round(H * factor))
+    if method == "interpolate":
+        resized = F.interpolate(
+            torch.from_numpy(image)[None, None],
+            size=size[::-1],
+            mode="bilinear",
+            align_corners=False,
+        )[0, 0].numpy()
+    elif method == "cv2_linear":
+        resized = cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
+    else:
+        if factor > 1:
+            pytest.skip("INTER_AREA upsampling is nearest-like")
+        resized = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    cx, cy = _blob_centroid(resized)
+    K2 = scale_intrinsics(K, size[0] / W, size[1] / H)
+    qx, qy = project(X, K2)[0].flatten().tolist()
+    assert abs(qx - cx) < 0.02 and abs(qy - cy) < 0.02
+    # The monodepth2 convention (cx multiplied by sx) is off by (sx - 1)/2 px, visibly.
+    K_naive = K.clone()
+    K_naive[:2] *= torch.tensor([[size[0] / W], [size[1] / H]], dtype=torch.float64)
+    nx, _ = project(X, K_naive)[0].flatten().tolist()
+    assert abs(abs(nx - cx) - abs(factor - 1) / 2) < 0.02
+
+
+# --------------------------------------------------------------------------------------------
+# Gradients
+# --------------------------------------------------------------------------------------------
+
+
+def _gradcheck_points(points: torch.Tensor, K: torch.Tensor) -> None:
+    points = points.detach().clone().requires_grad_()
+    K = K.detach().clone().requires_grad_()
+    assert torch.autograd.gradcheck(lambda X, K: project(X, K), (points, K))
+
+
+def test_project_gradcheck_random_and_behind_camera():
+    g = torch.Generator().manual_seed(0)
+    K = torch.tensor([[50.0, 0.3, 10.0], [0.0, 40.0, 7.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    points = torch.randn(2, 3, 3, 4, generator=g, dtype=torch.float64)
+    points[:, 2] = torch.rand(2, 3, 4, generator=g, dtype=torch.float64) * 4 - 1  # some behind
+    eps = 1e-3
+    # Around z = eps but not straddling it within gradcheck's 1e-6 step.
+    points[0, 2, 0, :2] = torch.tensor([eps + 1e-4, eps - 1e-4], dtype=torch.float64)
+    _gradcheck_points(points, K)
+    _gradcheck_points(points, K.expand(2, 3, 3))
+
+
+def test_backproject_gradcheck():
+    g = torch.Generator().manual_seed(1)
+    depth = (torch.rand(2, 1, 3, 4, generator=g, dtype=torch.float64) + 0.5).requires_grad_()
+    K = torch.tensor([[50.0, 0.3, 10.0], [0.0, 40.0, 7.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    K = K.expand(2, 3, 3).clone().requires_grad_()
+    assert torch.autograd.gradcheck(backproject, (depth, K))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_project_gradients_finite_at_and_behind_eps(dtype):
+    eps = 0.5  # exactly representable, so z == eps is hit exactly
+    z = torch.tensor([eps, 0.0, -1.0, eps + 1e-6, 2.0], dtype=dtype)
+    points = torch.stack((torch.ones_like(z), -torch.ones_like(z), z)).view(1, 3, 1, 5)
+    points.requires_grad_()
+    K = torch.eye(3, dtype=dtype)
+    pix, zz = project(points, K, eps=eps)
+    assert (pix[0, :, 0, :3] == BEHIND_CAMERA).all()  # z <= eps: never projected
+    (pix.square().sum() + zz.sum()).backward()
+    assert torch.isfinite(points.grad).all()
+    assert (points.grad[0, :2, 0, :3] == 0).all()
+
+
+# --------------------------------------------------------------------------------------------
+# Bad input
+# --------------------------------------------------------------------------------------------
+
+
+def test_bad_inputs_name_the_argument():
+    depth = torch.ones(2, 1, 3, 4)
+    K = torch.eye(3)
+    with pytest.raises(ValueError, match="depth"):
+        backproject(torch.ones(2, 2, 3, 4), K)
+    with pytest.raises(ValueError, match=r"K: expected shape \(2, 3, 3\)"):
+        backproject(depth, torch.eye(3).expand(3, 3, 3))
+    with pytest.raises(ValueError, match="K"):
+        backproject(depth, torch.ones(3, 4))
+    with pytest.raises(TypeError, match="K"):
+        backproject(depth, torch.eye(3, dtype=torch.float64))
+    with pytest.raises(TypeError, match="depth"):
+        backproject(depth.long(), K)
+    with pytest.raises(ValueError, match="points"):
+        project(torch.ones(2, 4, 3, 4), K)
+    with pytest.raises(TypeError, match="K"):
+        project(torch.ones(2, 3, 3, 4), torch.eye(3, dtype=torch.float64))
+    with pytest.raises(TypeError, match="eps"):
+        project(torch.ones(2, 3, 3, 4), K, eps="small")
+    with pytest.raises(ValueError, match="K"):
+        scale_intrinsics(torch.ones(3, 2), 0.5, 0.5)
+    with pytest.raises(ValueError, match="sx"):
+        scale_intrinsics(K, -0.5, 0.5)
+    with pytest.raises(TypeError, match="sy"):
+        scale_intrinsics(K, 0.5, "half")
+    with pytest.raises(ValueError, match="height"):
+        pixel_grid(0, 3)
+    with pytest.raises(TypeError, match="dtype"):
+        pixel_grid(2, 3, dtype=torch.int64)
+
+
+def test_behind_constant_is_the_documented_one():
+    assert BEHIND_CAMERA == BEHIND == -1.0e4

@@ -1,0 +1,361 @@
+"""Tests for geomloss.warp: per-pixel NumPy reference, warp properties, gradients, compile."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given
+from hypothesis import strategies as st
+
+from geomloss.pinhole import BEHIND_CAMERA
+from geomloss.warp import WarpResult, inverse_warp, sample
+from tests.conftest import TOLERANCES
+from tests.reference.warp_ref import inverse_warp_ref, sample_ref
+from tests.test_pinhole import random_K, t
+
+DTYPES = [torch.float32, torch.float64]
+EPS = 1e-3
+
+
+def rotation(rng: np.random.Generator, max_angle: float) -> np.ndarray:
+    """Rodrigues' formula for a random axis and an angle in [0, max_angle]."""
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    angle = rng.uniform(0.0, max_angle)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+def random_pose(rng: np.random.Generator, batch: int, max_angle=0.2, max_t=0.5) -> np.ndarray:
+    T = np.tile(np.eye(4), (batch, 1, 1))
+    for n in range(batch):
+        T[n, :3, :3] = rotation(rng, max_angle)
+        T[n, :3, 3] = rng.uniform(-max_t, max_t, 3)
+    return T
+
+
+def _problem(seed: int, B, C, H, W, Hs, Ws, *, shared_K=False, same_K=False, max_t=0.5):
+    rng = np.random.default_rng(seed)
+    source = rng.uniform(0.0, 1.0, (B, C, Hs, Ws))
+    depth = rng.uniform(1.0, 10.0, (B, 1, H, W))
+    T = random_pose(rng, B, max_t=max_t)
+    K_t = random_K(rng, None if shared_K else B, W, H)
+    K_s = None if same_K else random_K(rng, None if shared_K else B, Ws, Hs)
+    return source, depth, T, K_t, K_s
+
+
+def _away_from_switches(pix: np.ndarray, z: np.ndarray, Hs: int, Ws: int) -> np.ndarray:
+    """Pixels whose validity cannot flip under float32 rounding: away from borders and eps."""
+    x, y = pix[:, 0:1], pix[:, 1:2]
+    margin = 1e-2
+    near = np.zeros_like(x, dtype=bool)
+    for value, size in ((x, Ws), (y, Hs)):
+        near |= np.abs(value) < margin
+        near |= np.abs(value - (size - 1)) < margin
+    near |= np.abs(z - EPS) < 1e-2
+    return ~near
+
+
+dims = st.tuples(
+    st.integers(1, 2),  # B
+    st.integers(1, 3),  # C
+    st.integers(1, 5),  # H
+    st.integers(1, 6),  # W
+    st.integers(2, 6),  # H_s
+    st.integers(2, 7),  # W_s
+)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@given(
+    dims=dims,
+    K_mode=st.sampled_from(["same", "different", "shared"]),
+    padding=st.sampled_from(["zeros", "border"]),
+    max_t=st.sampled_from([0.3, 8.0]),  # 8.0: many points behind the source camera
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_inverse_warp_matches_reference(dtype, dims, K_mode, padding, max_t, seed):
+    B, C, H, W, Hs, Ws = dims
+    source, depth, T, K_t, K_s = _problem(
+        seed, *dims, shared_K=K_mode == "shared", same_K=K_mode == "same", max_t=max_t
+    )
+    out = inverse_warp(
+        t(source, dtype),
+        t(depth, dtype),
+        t(T, dtype),
+        t(K_t, dtype),
+        None if K_s is None else t(K_s, dtype),
+        padding=padding,
+        eps=EPS,
+    )
+    image, valid, pix, z = inverse_warp_ref(source, depth, T, K_t, K_s, padding, EPS)
+    assert isinstance(out, WarpResult)
+    assert out.image.shape == (B, C, H, W) and out.image.dtype == dtype
+    assert out.valid.shape == (B, 1, H, W) and out.valid.dtype == torch.bool
+    assert out.pixels.shape == (B, 2, H, W) and out.projected_depth.shape == (B, 1, H, W)
+    tol = TOLERANCES[dtype]
+    torch.testing.assert_close(out.projected_depth, t(z, dtype), **tol)
+    keep = _away_from_switches(pix, z, Hs, Ws)
+    np.testing.assert_array_equal(out.valid.numpy()[keep], valid[keep])
+    keep2 = np.broadcast_to(keep, pix.shape)
+    # Just in front of the camera pixels are huge: compare relatively there.
+    np.testing.assert_allclose(out.pixels.numpy()[keep2], pix[keep2], rtol=1e-4, atol=1e-3)
+    keepC = np.broadcast_to(keep, image.shape)
+    np.testing.assert_allclose(out.image.numpy()[keepC], image[keepC], atol=2e-4, rtol=0)
+    assert torch.isfinite(out.pixels).all() and torch.isfinite(out.image).all()
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@given(dims=dims, padding=st.sampled_from(["zeros", "border"]), seed=st.integers(0, 2**31 - 1))
+def test_sample_matches_reference(dtype, dims, padding, seed):
+    B, C, H, W, Hs, Ws = dims
+    rng = np.random.default_rng(seed)
+    tensor = rng.uniform(-1.0, 1.0, (B, C, Hs, Ws))
+    pixels = np.stack(
+        (rng.uniform(-2.0, Ws + 1.0, (B, H, W)), rng.uniform(-2.0, Hs + 1.0, (B, H, W))), axis=1
+    )
+    pixels[..., 0, 0] = (Ws - 1, Hs - 1)  # exactly on the last pixel centre
+    got = sample(t(tensor, dtype), t(pixels, dtype), padding=padding)
+    want = sample_ref(tensor, pixels, padding)
+    torch.testing.assert_close(
+        got, t(want, dtype), atol=1e-5 if dtype == torch.float32 else 1e-12, rtol=0
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Properties
+# --------------------------------------------------------------------------------------------
+
+K_KITTI = [[241.7, 0.0, 204.9], [0.0, 246.3, 59.1], [0.0, 0.0, 1.0]]  # KITTI-like at 128×416
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("padding", ["zeros", "border"])
+def test_identity_pose_reproduces_the_image_and_is_valid_everywhere(dtype, padding):
+    g = torch.Generator().manual_seed(0)
+    B, C, H, W = 2, 3, 16, 52
+    K = torch.tensor(K_KITTI, dtype=dtype) * torch.tensor(
+        [[W / 416], [H / 128], [1.0]], dtype=dtype
+    )
+    source = torch.rand(B, C, H, W, generator=g, dtype=torch.float64).to(dtype)
+    depth = (torch.rand(B, 1, H, W, generator=g, dtype=torch.float64) * 79 + 1).to(dtype)
+    T = torch.eye(4, dtype=dtype).repeat(B, 1, 1)
+    out = inverse_warp(source, depth, T, K, padding=padding)
+    torch.testing.assert_close(out.image, source, **TOLERANCES[dtype])
+    assert out.valid.all()
+    ys, xs = torch.meshgrid(
+        torch.arange(H, dtype=dtype), torch.arange(W, dtype=dtype), indexing="ij"
+    )
+    torch.testing.assert_close(
+        out.pixels,
+        torch.stack((xs, ys)).expand(B, 2, H, W),
+        atol=1e-4 if dtype == torch.float32 else 1e-9,
+        rtol=0,
+    )
+    torch.testing.assert_close(out.projected_depth, depth, **TOLERANCES[dtype])
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_one_pixel_disparity_shifts_by_exactly_one_column(dtype):
+    # x_s = x_t + fx·tx / z: with fx = 64, z = 8, tx = 0.125 the shift is exactly +1 px.
+    B, C, H, W = 2, 2, 5, 9
+    K = torch.tensor([[64.0, 0.0, 4.0], [0.0, 64.0, 2.0], [0.0, 0.0, 1.0]], dtype=dtype)
+    source = torch.rand(B, C, H, W, generator=torch.Generator().manual_seed(1)).to(dtype)
+    depth = torch.full((B, 1, H, W), 8.0, dtype=dtype)
+    T = torch.eye(4, dtype=dtype).repeat(B, 1, 1)
+    T[:, 0, 3] = 0.125
+    out = inverse_warp(source, depth, T, K)
+    torch.testing.assert_close(out.image[..., :-1], source[..., 1:], rtol=0, atol=0)
+    assert out.valid[..., :-1].all() and not out.valid[..., -1].any()
+    assert (out.image[..., -1] == 0).all()  # zero padding beyond the last column
+    assert (out.pixels[:, 0] == torch.arange(1, W + 1, dtype=dtype)).all()
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("padding", ["zeros", "border"])
+def test_points_behind_the_source_camera_are_invalid_and_never_mirrored(dtype, padding):
+    # Rotating by π about the x axis sends (X, Y, Z) to (X, −Y, −Z): every point is behind the
+    # camera, and a naive division would "mirror" it to (2cx − x, y), right inside the image.
+    B, C, H, W = 1, 1, 6, 8
+    K = torch.tensor([[10.0, 0.0, 3.5], [0.0, 10.0, 2.5], [0.0, 0.0, 1.0]], dtype=dtype)
+    source = torch.rand(B, C, H, W, generator=torch.Generator().manual_seed(2)).to(dtype) + 1
+    depth = torch.full((B, 1, H, W), 3.0, dtype=dtype)
+    T = torch.diag(torch.tensor([1.0, -1.0, -1.0, 1.0], dtype=dtype)).unsqueeze(0)
+    out = inverse_warp(source, depth, T, K, padding=padding)
+    assert not out.valid.any()
+    assert (out.pixels == BEHIND_CAMERA).all()
+    torch.testing.assert_close(out.projected_depth, -depth)
+    if padding == "zeros":
+        assert (out.image == 0).all()
+    else:  # the sentinel clamps to the top-left corner, never to a mirrored pixel
+        assert (out.image == source[..., :1, :1]).all()
+
+
+def test_stacked_channels_equal_separate_warps():
+    source, depth, T, K_t, K_s = _problem(3, 2, 3, 5, 6, 5, 6)
+    args = (
+        t(depth, torch.float64),
+        t(T, torch.float64),
+        t(K_t, torch.float64),
+        t(K_s, torch.float64),
+    )
+    both = inverse_warp(t(source, torch.float64), *args).image
+    for c in range(3):
+        one = inverse_warp(t(source[:, c : c + 1], torch.float64), *args).image
+        torch.testing.assert_close(both[:, c : c + 1], one, rtol=0, atol=0)
+    out = inverse_warp(t(source, torch.float64), *args)
+    torch.testing.assert_close(sample(t(source, torch.float64), out.pixels), out.image)
+
+
+# --------------------------------------------------------------------------------------------
+# Gradients
+# --------------------------------------------------------------------------------------------
+
+
+def _gradcheck_warp(source, depth, T, K_t, K_s, *, image_wrt_geometry=True):
+    inputs = [
+        torch.as_tensor(x, dtype=torch.float64).clone().requires_grad_()
+        for x in (source, depth, T, K_t, K_s)
+    ]
+
+    def everything(source, depth, T, K_t, K_s):
+        out = inverse_warp(source, depth, T, K_t, K_s)
+        return out.image, out.pixels, out.projected_depth
+
+    def geometry(depth, T, K_t, K_s):
+        out = inverse_warp(inputs[0].detach(), depth, T, K_t, K_s)
+        return out.pixels, out.projected_depth
+
+    def image_wrt_source(source):
+        return inverse_warp(source, *[x.detach() for x in inputs[1:]]).image
+
+    if image_wrt_geometry:
+        assert torch.autograd.gradcheck(everything, tuple(inputs))
+    assert torch.autograd.gradcheck(geometry, tuple(inputs[1:]))
+    assert torch.autograd.gradcheck(image_wrt_source, (inputs[0],))
+    # Each output alone too (the hand-written backward handles missing output gradients).
+    for k in range(3):
+
+        def single(depth, T, k=k):
+            out = inverse_warp(inputs[0].detach(), depth, T, inputs[3].detach(), inputs[4].detach())
+            return (out.image, out.pixels, out.projected_depth)[k]
+
+        if k or image_wrt_geometry:
+            assert torch.autograd.gradcheck(single, (inputs[1], inputs[2]))
+
+
+def test_gradcheck_random_pose():
+    _gradcheck_warp(*_problem(4, 2, 2, 3, 4, 4, 5))
+
+
+def test_gradcheck_identity_pose():
+    # At the identity every p_s is an integer, where bilinear interpolation has a kink: the
+    # image is checked w.r.t. the source only; the geometry w.r.t. depth, pose and K.
+    source, depth, _, K_t, _ = _problem(5, 2, 2, 3, 4, 3, 4)
+    T = np.tile(np.eye(4), (2, 1, 1))
+    _gradcheck_warp(source, depth, T, K_t, K_t, image_wrt_geometry=False)
+
+
+def test_gradcheck_with_points_behind_the_camera_and_near_eps():
+    source, depth, T, K_t, K_s = _problem(6, 1, 1, 3, 4, 4, 5)
+    T[0, :3, :3] = np.eye(3)
+    T[0, :3, 3] = (0.0, 0.0, -5.0)  # z_s = depth − 5: half of the points are behind
+    depth[0, 0, 0, :2] = (5.0 + EPS + 1e-4, 5.0 + EPS - 1e-4)  # z_s just above / below eps
+    _gradcheck_warp(source, depth, T, K_t, K_s)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("padding", ["zeros", "border"])
+def test_gradients_finite_at_identity_behind_camera_and_exactly_eps(dtype, padding):
+    B, C, H, W = 1, 2, 4, 5
+    K = torch.tensor([[10.0, 0.0, 2.0], [0.0, 10.0, 1.5], [0.0, 0.0, 1.0]], dtype=dtype)
+    eps = 0.5
+    depth = torch.tensor([1.0, 0.5, 2.0, 0.25, 3.0], dtype=dtype).repeat(B, 1, H, 1)
+    for tz in (0.0, -0.5, -1.0):  # identity, z_s == eps exactly (depth 1), points behind
+        source = torch.rand(B, C, H, W, dtype=dtype).requires_grad_()
+        d = depth.clone().requires_grad_()
+        T = torch.eye(4, dtype=dtype).repeat(B, 1, 1)
+        T[:, 2, 3] = tz
+        T.requires_grad_()
+        out = inverse_warp(source, d, T, K, padding=padding, eps=eps)
+        if tz == -0.5:
+            assert not out.valid[..., 0].any()  # z_s == eps is not "in front"
+        loss = out.image.sum() + (out.pixels * out.valid).sum() + out.projected_depth.sum()
+        loss.backward()
+        for x in (source, d, T):
+            assert torch.isfinite(x.grad).all()
+
+
+def test_float32_gradients_agree_with_float64():
+    source, depth, T, K_t, K_s = _problem(7, 2, 3, 6, 7, 6, 7)
+    grads = {}
+    for dtype in DTYPES:
+        xs = [t(x, dtype).requires_grad_() for x in (source, depth, T)]
+        out = inverse_warp(*xs, t(K_t, dtype), t(K_s, dtype))
+        (out.image.square().sum() + out.pixels.sum() + out.projected_depth.sum()).backward()
+        grads[dtype] = [x.grad.double() for x in xs]
+    for g32, g64 in zip(grads[torch.float32], grads[torch.float64]):
+        torch.testing.assert_close(g32, g64, atol=1e-3, rtol=1e-3)
+
+
+# --------------------------------------------------------------------------------------------
+# Bad input, compile
+# --------------------------------------------------------------------------------------------
+
+
+def test_bad_inputs_name_the_argument():
+    src, d, T, K = (
+        torch.ones(2, 3, 4, 5),
+        torch.ones(2, 1, 4, 5),
+        torch.eye(4).repeat(2, 1, 1),
+        torch.eye(3),
+    )
+    with pytest.raises(ValueError, match="source"):
+        inverse_warp(torch.ones(3, 4, 5), d, T, K)
+    with pytest.raises(ValueError, match="source"):
+        inverse_warp(torch.ones(2, 3, 1, 5), d, T, K)
+    with pytest.raises(ValueError, match="depth_target"):
+        inverse_warp(src, torch.ones(2, 2, 4, 5), T, K)
+    with pytest.raises(ValueError, match="depth_target"):
+        inverse_warp(src, torch.ones(3, 1, 4, 5), T, K)
+    with pytest.raises(ValueError, match=r"T_st: expected shape \(B, 4, 4\) with B=2"):
+        inverse_warp(src, d, torch.eye(4)[:3].repeat(2, 1, 1), K)
+    with pytest.raises(ValueError, match="K_target"):
+        inverse_warp(src, d, T, torch.eye(3).repeat(3, 1, 1))
+    with pytest.raises(ValueError, match="K_source"):
+        inverse_warp(src, d, T, K, torch.eye(4))
+    with pytest.raises(TypeError, match="depth_target"):
+        inverse_warp(src, d.double(), T, K)
+    with pytest.raises(TypeError, match="T_st"):
+        inverse_warp(src, d, T.double(), K)
+    with pytest.raises(TypeError, match="K_source"):
+        inverse_warp(src, d, T, K, K.double())
+    with pytest.raises(ValueError, match="padding"):
+        inverse_warp(src, d, T, K, padding="reflection")
+    with pytest.raises(ValueError, match="pixels"):
+        sample(src, torch.ones(2, 3, 4, 5))
+    with pytest.raises(TypeError, match="pixels"):
+        sample(src, torch.ones(2, 2, 4, 5, dtype=torch.float64))
+    with pytest.raises(ValueError, match="padding"):
+        sample(src, torch.ones(2, 2, 4, 5), padding="mirror")
+
+
+def test_torch_compile_fullgraph_matches_eager():
+    torch._dynamo.reset()
+    source, depth, T, K_t, K_s = _problem(8, 2, 3, 6, 7, 5, 8, max_t=3.0)
+    xs = [t(x, torch.float32).requires_grad_() for x in (source, depth, T)]
+    Ks = (t(K_t, torch.float32), t(K_s, torch.float32))
+    compiled = torch.compile(inverse_warp, fullgraph=True, backend="aot_eager")
+    results = []
+    for fn in (inverse_warp, compiled):
+        for x in xs:
+            x.grad = None
+        out = fn(*xs, *Ks, padding="border")
+        (out.image.sum() + out.pixels.sum() + out.projected_depth.sum()).backward()
+        results.append((out, [x.grad.clone() for x in xs]))
+    (eager, g_eager), (comp, g_comp) = results
+    for a, b in zip(eager, comp):
+        torch.testing.assert_close(a, b)
+    for a, b in zip(g_eager, g_comp):
+        torch.testing.assert_close(a, b)
