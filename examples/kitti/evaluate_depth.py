@@ -1,0 +1,231 @@
+"""Evaluate the depth network on the KITTI Eigen split (DESIGN §5.1), real or synthetic.
+
+Usage::
+
+    python -m examples.kitti.evaluate_depth --checkpoint RUN/checkpoint.pt \\
+        --raw KITTI_RAW --split eigen_test_files.txt --out RUN/eval_depth
+
+Each split line ``<date>/<drive> <frame> l|r`` names a raw frame (``l`` = camera 02, ``r`` = 03).
+The image is resized to the network's training resolution (``cv2.INTER_AREA``, as
+``examples.kitti.prepare`` does), the full-resolution depth output (scale 0) is evaluated against
+the ground truth by :func:`geomloss.metrics.depth.evaluate_depth` -- Garg crop, per-image median
+scaling before clamping -- with the three standard caps: 80 m, 50 m and none.
+
+Ground truth (``--gt``): ``velodyne`` projects the drive's velodyne scan into the camera exactly
+as the reference scripts do (:func:`examples.kitti.formats.velodyne_depth_map`); ``dense`` reads
+the dense depth maps the synthetic generator writes; ``auto`` (default) uses the dense maps where
+they exist and the velodyne scan otherwise.
+
+Writes ``depth_metrics.json`` and ``depth_grid.png`` (rows: image, predicted depth, ground truth)
+under ``--out`` and prints the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from examples.kitti.evaluate_pose import read_rgb
+from examples.kitti.train import load_checkpoint
+from geomloss.metrics.depth import METRICS, evaluate_depth
+
+__all__ = ["read_split", "predict_depths", "evaluate", "depth_grid", "format_table", "main"]
+
+CAPS: dict[str, float | None] = {"cap 80 m": 80.0, "cap 50 m": 50.0, "no cap": None}
+
+
+def read_split(path: str | os.PathLike) -> list[tuple[str, str, str]]:
+    """Eigen-format split lines -> ``(date/drive, 10-digit frame, camera "02"|"03")``."""
+    out = []
+    for ln in Path(path).read_text().splitlines():
+        parts = ln.split()
+        if not parts:
+            continue
+        side = parts[2] if len(parts) > 2 else "l"
+        out.append((parts[0], f"{int(parts[1]):010d}", {"l": "02", "r": "03"}.get(side, side)))
+    return out
+
+
+def ground_truth(raw: str | os.PathLike, drive: str, frame: str, cam: str, kind: str) -> np.ndarray:
+    """The ground-truth depth ``(H0, W0)`` of one raw frame (0 where there is no measurement)."""
+    from examples.kitti import formats
+
+    return formats.ground_truth_depth(raw, drive, frame, cam, kind)
+
+
+@torch.no_grad()
+def predict_depths(
+    model: torch.nn.Module,
+    image_paths: Sequence[str | os.PathLike],
+    size: tuple[int, int],
+    device: torch.device,
+    batch_size: int = 8,
+) -> tuple[list[np.ndarray], list[np.ndarray], float]:
+    """Full-resolution depth predictions ``(h, w)`` at the network size, the network-size RGB
+    images ``(h, w, 3)`` and the depth network's inference time per frame in seconds."""
+    preds: list[np.ndarray] = []
+    images: list[np.ndarray] = []
+    seconds = 0.0
+    depth_net = model.depth
+    for s in range(0, len(image_paths), batch_size):
+        batch = torch.stack([read_rgb(p, *size) for p in image_paths[s : s + batch_size]])
+        batch = batch.to(device)
+        if s == 0:
+            depth_net(batch[:1])  # warm-up
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        t0 = time.perf_counter()
+        d = depth_net(batch)[0]
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        seconds += time.perf_counter() - t0
+        preds += list(d[:, 0].double().cpu().numpy())
+        images += list(batch.permute(0, 2, 3, 1).float().cpu().numpy())
+    return preds, images, seconds / max(len(image_paths), 1)
+
+
+def depth_grid(
+    images: Sequence[np.ndarray],
+    preds: Sequence[np.ndarray],
+    gts: Sequence[np.ndarray],
+    path: str | os.PathLike,
+    title: str = "",
+    max_rows: int = 4,
+) -> None:
+    """PNG grid, one row per frame: image | predicted depth | ground truth (inverse depth)."""
+    import cv2
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = min(max_rows, len(images))
+    h, w = images[0].shape[:2]
+    fig, axes = plt.subplots(n, 3, figsize=(3 * 3.4, n * 3.4 * h / w + 0.6), dpi=110, squeeze=False)
+    for i in range(n):
+        gt = cv2.resize(gts[i], (w, h), interpolation=cv2.INTER_NEAREST)
+        valid = gt > 0
+        # Inverse depth with one shared range per row, so the two maps compare directly.
+        scale = np.median(gt[valid]) / max(np.median(preds[i]), 1e-9) if valid.any() else 1.0
+        inv_pred = 1.0 / np.maximum(preds[i] * scale, 1e-3)
+        vmax = np.percentile(inv_pred, 95)
+        inv_gt = np.where(valid, 1.0 / np.maximum(gt, 1e-3), np.nan)
+        axes[i, 0].imshow(np.clip(images[i], 0, 1))
+        axes[i, 1].imshow(inv_pred, cmap="magma", vmin=0, vmax=vmax)
+        axes[i, 2].imshow(inv_gt, cmap="magma", vmin=0, vmax=vmax, interpolation="nearest")
+        for j in range(3):
+            axes[i, j].set_xticks([])
+            axes[i, j].set_yticks([])
+    for j, t in enumerate(("image", "prediction (median-scaled)", "ground truth")):
+        axes[0, j].set_title(t, fontsize=9)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def evaluate(
+    checkpoint: str,
+    raw: str,
+    split: str,
+    out: str | None,
+    gt: str = "auto",
+    device: str | None = None,
+    batch_size: int = 8,
+    quiet: bool = False,
+    chunk: int = 64,
+    grid_rows: int = 4,
+) -> dict[str, Any]:
+    """Evaluate one checkpoint on a split; returns ``{cap name: {metric: value}, ...}``."""
+    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    model, ckpt = load_checkpoint(checkpoint, dev)
+    size = tuple(ckpt["image_size"])
+    entries = read_split(split)
+    if not entries:
+        raise ValueError(f"split: {split} lists no frame")
+    paths = [Path(raw) / d / f"image_{c}" / "data" / f"{f}.png" for d, f, c in entries]
+    # Chunks keep memory bounded: 697 full-size KITTI ground truths are ~1.3 GB in float32.
+    per_image: dict[str, dict[str, list[np.ndarray]]] = {n: {} for n in CAPS}
+    ratios: list[np.ndarray] = []
+    shown: tuple[list, list, list] = ([], [], [])
+    seconds = 0.0
+    for s in range(0, len(entries), chunk):
+        part = entries[s : s + chunk]
+        preds, images, sec = predict_depths(model, paths[s : s + chunk], size, dev, batch_size)  # type: ignore[arg-type]
+        seconds += sec * len(part)
+        gts = [ground_truth(raw, d, f, c, gt) for d, f, c in part]
+        for name, cap in CAPS.items():
+            res = evaluate_depth(gts, preds, cap=cap)
+            for k, v in res.per_image.items():
+                per_image[name].setdefault(k, []).append(v)
+            if name == "cap 80 m":
+                ratios.append(res.ratios)
+        for lst, new in zip(shown, (images, preds, gts), strict=True):
+            lst += new[: max(0, grid_rows - len(lst))]
+    results: dict[str, Any] = {}
+    r_all = np.concatenate(ratios)
+    for name in CAPS:
+        results[name] = {
+            k: float(np.concatenate(per_image[name][k]).mean()) for k in METRICS if k != "log10"
+        }
+    results["ratio_median"] = float(np.median(r_all))
+    results["ratio_std_normalized"] = float(np.std(r_all / np.median(r_all)))
+    sec = seconds / len(entries)
+    results["frames"] = len(entries)
+    results["ms_per_frame"] = 1000.0 * sec
+    results["device"] = str(dev)
+    if out:
+        os.makedirs(out, exist_ok=True)
+        png = os.path.join(out, "depth_grid.png")
+        r = results["cap 80 m"]
+        depth_grid(
+            *shown, png,
+            f"{ckpt['args']['config']}: abs_rel {r['abs_rel']:.3f}, a1 {r['a1']:.3f} (cap 80 m)",
+        )
+        results["plot"] = png
+        with open(os.path.join(out, "depth_metrics.json"), "w") as f:
+            json.dump(results, f, indent=2)
+    if not quiet:
+        print(format_table(results))
+    return results
+
+
+def format_table(results: dict[str, Any]) -> str:
+    """The published tables' column order, one row per cap."""
+    cols = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+    lines = [f"{'':>9} " + " ".join(f"{c:>8}" for c in cols)]
+    for name in CAPS:
+        lines.append(f"{name:>9} " + " ".join(f"{results[name][c]:>8.4f}" for c in cols))
+    lines.append(f"{results['frames']} frames, {results['ms_per_frame']:.1f} ms/frame")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    p = argparse.ArgumentParser(
+        prog="python -m examples.kitti.evaluate_depth",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--checkpoint", required=True, help="checkpoint.pt of examples.kitti.train")
+    p.add_argument("--raw", required=True, help="KITTI raw root (<date>/<drive>/...)")
+    p.add_argument("--split", required=True, help="Eigen-format test list (eigen_test_files.txt)")
+    p.add_argument("--gt", default="auto", choices=("auto", "velodyne", "dense"))
+    p.add_argument("--out", default=None, help="directory for depth_metrics.json and the grid")
+    p.add_argument("--device", default=None)
+    p.add_argument("--batch-size", type=int, default=8)
+    a = p.parse_args(argv)
+    return evaluate(a.checkpoint, a.raw, a.split, a.out, a.gt, a.device, a.batch_size)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,259 @@
+"""Evaluate the pose network on KITTI odometry sequences (DESIGN §5.3-5.4).
+
+Usage::
+
+    python -m examples.kitti.evaluate_pose --checkpoint RUN/checkpoint.pt \\
+        --odometry KITTI_ODOMETRY --sequences 09 10 --out RUN/eval_pose
+
+For every sequence (``<root>/sequences/XX/image_2/*.png``, ground truth ``<root>/poses/XX.txt``)
+the network sees every 3-frame snippet ``(k-1, k, k+1)`` once and predicts ``T_12`` (frame k into
+frame k-1) and ``T_32`` (frame k into frame k+1). Reported:
+
+* **snippet ATE, 3 frames**: the SfMLearner number (``geomloss.metrics.trajectory.snippet_ate``:
+  sqrt of the summed squared error over N, after shift and least-squares scale) of each snippet's
+  positions in its first frame, ``[0, t(T_12), t(T_12 T_32^-1)]``, mean and std over snippets;
+* **snippet ATE, 5 frames**: each 5-frame window ``(k .. k+4)`` chained from the three 3-view
+  predictions inside it by ``chain_snippets`` (SfMLearner's 5-frame numbers come from a network
+  that sees 5 frames; ours sees 3, so this is a chained estimate -- compare with care);
+* **full trajectory**: all predictions chained by ``chain_snippets`` (overlapping motions
+  averaged on SO(3)), Sim(3)-aligned to the ground truth, absolute position error statistics
+  (median = the paper's mAPE, Table 5) and a top-view plot coloured by the per-frame error;
+* **inference time** of the pose network per frame (one snippet per target frame).
+
+Writes ``pose_metrics.json`` and ``trajectory_XX.png`` under ``--out`` and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from examples.kitti.train import load_checkpoint
+from geomloss.metrics.trajectory import (
+    absolute_trajectory_error,
+    chain_snippets,
+    relative_poses_from_absolute,
+    snippet_ate,
+)
+
+__all__ = ["predict_sequence", "evaluate_sequence", "plot_trajectory", "main"]
+
+
+def read_rgb(path: str | os.PathLike, height: int, width: int) -> torch.Tensor:
+    """An image file as ``(3, height, width)`` float32 RGB in [0, 1], resized as prepare does."""
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise FileNotFoundError(f"image {path} is missing or unreadable")
+    if img.shape[:2] != (height, width):
+        img = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
+    img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    return torch.from_numpy(img).permute(2, 0, 1).float().div_(255.0)
+
+
+def read_odometry_poses(path: str | os.PathLike) -> np.ndarray:
+    """``poses/XX.txt`` (12 numbers a line, row-major 3x4 camera-to-world) -> ``(F, 4, 4)``."""
+    rows = np.loadtxt(path, ndmin=2)
+    if rows.shape[1] != 12:
+        raise ValueError(f"{path}: expected 12 numbers a line, got {rows.shape[1]}")
+    T = np.tile(np.eye(4), (len(rows), 1, 1))
+    T[:, :3, :] = rows.reshape(-1, 3, 4)
+    return T
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+@torch.no_grad()
+def predict_sequence(
+    model: torch.nn.Module,
+    image_paths: Sequence[str | os.PathLike],
+    size: tuple[int, int],
+    device: torch.device,
+    batch_size: int = 8,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Pose predictions of every snippet ``(k-1, k, k+1)`` of a frame list.
+
+    Returns:
+        ``T_12 (K, 4, 4)``, ``T_32 (K, 4, 4)`` (K = frames - 2, float64) and the pose network's
+        mean inference time per snippet (= per target frame) in seconds.
+    """
+    frames = torch.stack([read_rgb(p, *size) for p in image_paths]).to(device)
+    K = len(frames) - 2
+    if K < 1:
+        raise ValueError(f"image_paths: expected at least 3 frames, got {len(frames)}")
+    T12, T32, seconds = [], [], 0.0
+    pose = model.pose
+    pose(frames[None, :3])  # warm-up (first-call allocations are not inference time)
+    for s in range(0, K, batch_size):
+        idx = torch.arange(s, min(s + batch_size, K), device=device)
+        snippets = torch.stack([frames[idx], frames[idx + 1], frames[idx + 2]], dim=1)
+        _sync(device)
+        t0 = time.perf_counter()
+        a, b = pose(snippets)
+        _sync(device)
+        seconds += time.perf_counter() - t0
+        T12.append(a.double().cpu())
+        T32.append(b.double().cpu())
+    return torch.cat(T12).numpy(), torch.cat(T32).numpy(), seconds / K
+
+
+def _positions(T: np.ndarray) -> np.ndarray:
+    return T[..., :3, 3]
+
+
+def evaluate_sequence(T_12: np.ndarray, T_32: np.ndarray, T_w: np.ndarray) -> dict[str, Any]:
+    """Snippet ATE (3 and 5 frames) and full-trajectory APE of one sequence's predictions.
+
+    Args:
+        T_12, T_32: ``(K, 4, 4)`` predictions of snippets ``(k, k+1, k+2)``, k = 0..K-1.
+        T_w: ``(K + 2, 4, 4)`` ground-truth camera-to-world poses.
+    """
+    K = len(T_12)
+    if len(T_w) != K + 2:
+        raise ValueError(f"T_w: expected {K + 2} poses for {K} snippets, got {len(T_w)}")
+    # 3-frame snippets in the first frame's coordinates: T_{k,k} = I, T_{k,k+1} = T_12,
+    # T_{k,k+2} = T_{k,k+1} T_{k+1,k+2} = T_12 inv(T_32).
+    pred3 = np.stack([np.tile(np.eye(4), (K, 1, 1)), T_12, T_12 @ np.linalg.inv(T_32)], axis=1)
+    idx3 = np.arange(K)[:, None] + np.arange(3)
+    gt3 = relative_poses_from_absolute(T_w[idx3[:, :1]], T_w[idx3])
+    ate3 = np.atleast_1d(snippet_ate(_positions(gt3), _positions(pred3)))
+    out: dict[str, Any] = {
+        "frames": K + 2,
+        "ate3_mean": float(ate3.mean()),
+        "ate3_std": float(ate3.std()),
+        "ate3_count": int(ate3.size),
+    }
+    if K >= 3:
+        # 5-frame windows (k .. k+4) from the 3 snippets centred at k+1, k+2, k+3.
+        pred5 = np.stack([chain_snippets(T_12[k : k + 3], T_32[k : k + 3]) for k in range(K - 2)])
+        idx5 = np.arange(K - 2)[:, None] + np.arange(5)
+        gt5 = relative_poses_from_absolute(T_w[idx5[:, :1]], T_w[idx5])
+        ate5 = np.atleast_1d(snippet_ate(_positions(gt5), _positions(pred5)))
+        out.update(ate5_mean=float(ate5.mean()), ate5_std=float(ate5.std()), ate5_count=ate5.size)
+    est = chain_snippets(T_12, T_32)
+    gt = relative_poses_from_absolute(T_w[:1], T_w)  # frame 0 at the origin, as the estimate
+    ape = absolute_trajectory_error(_positions(gt), _positions(est), align="sim3")
+    out["ape"] = {
+        "median": ape.median,
+        "rmse": ape.rmse,
+        "mean": ape.mean,
+        "std": ape.std,
+        "max": ape.max,
+        "scale": float(ape.alignment.scale),
+    }
+    out["_trajectory"] = {"gt": _positions(gt), "aligned": ape.aligned, "errors": ape.errors}
+    return out
+
+
+def plot_trajectory(
+    gt: np.ndarray, aligned: np.ndarray, errors: np.ndarray, path: str | os.PathLike, title: str
+) -> None:
+    """Top view (x right, z forward) of the ground truth and the Sim(3)-aligned estimate."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 5.0), dpi=110)
+    ax.plot(gt[:, 0], gt[:, 2], color="0.35", lw=1.5, label="ground truth")
+    sc = ax.scatter(aligned[:, 0], aligned[:, 2], c=errors, cmap="viridis", s=9, label="estimate")
+    ax.plot(aligned[:, 0], aligned[:, 2], color="tab:blue", lw=0.6, alpha=0.5)
+    fig.colorbar(sc, ax=ax, label="position error after Sim(3) alignment [m]")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("z [m] (forward)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def evaluate(
+    checkpoint: str,
+    odometry: str,
+    sequences: Sequence[str],
+    out: str | None,
+    device: str | None = None,
+    batch_size: int = 8,
+    quiet: bool = False,
+) -> dict[str, Any]:
+    """Evaluate one checkpoint on the given sequences; returns the metrics per sequence."""
+    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    model, ckpt = load_checkpoint(checkpoint, dev)
+    size = tuple(ckpt["image_size"])
+    root = Path(odometry)
+    results: dict[str, Any] = {}
+    if out:
+        os.makedirs(out, exist_ok=True)
+    for seq in sequences:
+        name = f"{int(seq):02d}"
+        paths = sorted((root / "sequences" / name / "image_2").glob("*.png"))
+        T_w = read_odometry_poses(root / "poses" / f"{name}.txt")[: len(paths)]
+        T_12, T_32, sec = predict_sequence(model, paths, size, dev, batch_size)  # type: ignore[arg-type]
+        r = evaluate_sequence(T_12, T_32, T_w)
+        r["ms_per_frame"] = 1000.0 * sec
+        r["device"] = str(dev)
+        traj = r.pop("_trajectory")
+        if out:
+            png = os.path.join(out, f"trajectory_{name}.png")
+            a = r["ape"]
+            plot_trajectory(
+                traj["gt"], traj["aligned"], traj["errors"], png,
+                f"sequence {name}: APE median {a['median']:.2f} m, rmse {a['rmse']:.2f} m (Sim(3))",
+            )
+            r["plot"] = png
+        results[name] = r
+    if out:
+        with open(os.path.join(out, "pose_metrics.json"), "w") as f:
+            json.dump(results, f, indent=2)
+    if not quiet:
+        print(format_table(results))
+    return results
+
+
+def format_table(results: dict[str, Any]) -> str:
+    """A plain-text table of :func:`evaluate`'s results."""
+    lines = [
+        f"{'seq':>4} {'ATE 3-frame':>18} {'ATE 5-frame':>18} {'APE median':>10} "
+        f"{'APE rmse':>9} {'ms/frame':>8}"
+    ]
+    for name, r in results.items():
+        a5 = f"{r['ate5_mean']:.4f} ± {r['ate5_std']:.4f}" if "ate5_mean" in r else "-"
+        lines.append(
+            f"{name:>4} {r['ate3_mean']:.4f} ± {r['ate3_std']:.4f}  {a5:>18} "
+            f"{r['ape']['median']:>10.3f} {r['ape']['rmse']:>9.3f} {r['ms_per_frame']:>8.2f}"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    p = argparse.ArgumentParser(
+        prog="python -m examples.kitti.evaluate_pose",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--checkpoint", required=True, help="checkpoint.pt of examples.kitti.train")
+    p.add_argument("--odometry", required=True, help="KITTI odometry root (sequences/, poses/)")
+    p.add_argument("--sequences", nargs="+", default=["09", "10"])
+    p.add_argument("--out", default=None, help="directory for pose_metrics.json and the plots")
+    p.add_argument("--device", default=None)
+    p.add_argument("--batch-size", type=int, default=8)
+    a = p.parse_args(argv)
+    return evaluate(a.checkpoint, a.odometry, a.sequences, a.out, a.device, a.batch_size)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
