@@ -40,7 +40,7 @@ def frames_panning(n: int, h: int, w: int, seed: int, step: float = 6.0) -> list
     tex = texture(h + 64, w + int(step * n) + 64, seed)
     out = []
     for i in range(n):
-        M = np.array([[1.0, 0.0, 16 + step * i], [0.0, 1.0, 16 + 0.3 * i]])
+        M = np.array([[1.0, 0.0, 16 + step * i], [0.0, 1.0, 16 + 0.05 * step * i]])
         g = cv2.warpAffine(tex, M, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         out.append(cv2.merge([g, np.roll(g, 3, axis=1), 255 - g]))
     return out

@@ -1,0 +1,229 @@
+"""A torch Dataset of prepared 3-frame snippets (the dump written by :mod:`examples.kitti.prepare`).
+
+Each item is a dict::
+
+    "images"   (3, 3, H, W) float32 in [0, 1]   frames (previous, target, next), RGB
+    "K"        (3, 3) float32                   intrinsics at the network resolution
+    "matches"  (2, N, 4) float32                (x_t, y_t, x_s, y_s); pair 0 = target<->previous,
+                                                pair 1 = target<->next
+    "valid"    (2, N) bool                      padding rows are False (and zero)
+    "seq", "frame"  str                         dump sequence folder and target frame stem
+    "flipped"  bool                             whether the flip augmentation was applied
+    "poses"    (3, 4, 4) float32                only if the dump has poses.txt: camera-to-world
+                                                of (previous, target, next)
+    "depth_gt" (1, H0, W0) float32              only if <seq>/depth/<target>.npy exists (GT depth
+                                                of the target at its own resolution, 0 = no GT)
+
+Augmentation (training): colour jitter (brightness, contrast, saturation, hue; monodepth2's
+ranges, probability 0.5) with the same factors for the three frames, so the photometric loss
+compares frames that were jittered alike; and a horizontal flip (probability 0.5) that transforms
+everything it touches: images, ``x -> W-1-x`` for both columns of the matches, ``cx -> W-1-cx``,
+and poses ``T -> S T S`` with ``S = diag(-1, 1, 1, 1)`` (the flipped video is the video of the
+mirrored world). Geometry that holds for the original holds exactly for the flipped item.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+__all__ = ["SnippetDataset", "flip_snippet"]
+
+_MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])
+
+
+def _drive_of(seq: str) -> str:
+    """``2011_09_26_drive_0002_sync_02`` -> ``2011_09_26_drive_0002`` (other names unchanged)."""
+    name = seq[:-3] if seq.endswith(("_02", "_03")) else seq
+    return name.removesuffix("_sync")
+
+
+def flip_snippet(item: dict) -> dict:
+    """Horizontally flip a snippet item (images, matches, K, poses) consistently.
+
+    With pixel centres at integers a column ``x`` goes to ``W - 1 - x``. The flipped images are
+    the images of the world mirrored by ``S = diag(-1, 1, 1)`` taken with ``K'`` whose principal
+    point is ``cx' = W - 1 - cx`` (``x' = W-1-x = fx (-X)/Z + (W-1-cx)``), and a pose ``T`` of
+    the original becomes ``S T S``. Padding rows stay zero.
+
+    Example:
+        >>> item = {"images": torch.zeros(3, 3, 4, 10), "K": torch.eye(3),
+        ...         "matches": torch.tensor([[[1.0, 2.0, 3.0, 2.0]]] * 2),
+        ...         "valid": torch.ones(2, 1, dtype=torch.bool)}
+        >>> flip_snippet(item)["matches"][0, 0].tolist()
+        [8.0, 2.0, 6.0, 2.0]
+    """
+    out = dict(item)
+    W = item["images"].shape[-1]
+    out["images"] = item["images"].flip(-1)
+    K = item["K"].clone()
+    K[0, 2] = (W - 1) - K[0, 2]
+    out["K"] = K
+    m = item["matches"].clone()
+    m[..., 0] = (W - 1) - m[..., 0]
+    m[..., 2] = (W - 1) - m[..., 2]
+    out["matches"] = torch.where(item["valid"][..., None], m, torch.zeros_like(m))
+    if "poses" in item:
+        S = torch.as_tensor(_MIRROR, dtype=item["poses"].dtype)
+        out["poses"] = S @ item["poses"] @ S
+    if "depth_gt" in item:
+        out["depth_gt"] = item["depth_gt"].flip(-1)
+    out["flipped"] = not bool(item.get("flipped", False))
+    return out
+
+
+class SnippetDataset(Dataset):
+    """Snippets of a prepared dump.
+
+    Args:
+        root: the dump directory (``snippets.txt``, ``<seq>/...``).
+        augment: apply the training augmentation (colour jitter and, if ``flip``, the flip).
+        flip: allow the horizontal flip when ``augment`` is on.
+        color: allow the colour jitter when ``augment`` is on.
+        brightness, contrast, saturation, hue: jitter ranges (monodepth2: 0.2, 0.2, 0.2, 0.1).
+        p_color, p_flip: probabilities of each augmentation.
+        drives_excluded: drive names (``<date>_drive_XXXX``, with or without ``_sync``) or
+            dump sequence names whose snippets are left out, e.g.
+            :data:`examples.kitti.prepare.EIGEN_TEST_DRIVES` for a training set.
+        seed: base seed of the augmentation generator (each item draws from
+            ``seed + index`` and an epoch counter, so runs are reproducible).
+
+    Example:
+        >>> ds = SnippetDataset("/path/to/dump")  # doctest: +SKIP
+        >>> ds[0]["images"].shape  # doctest: +SKIP
+        torch.Size([3, 3, 128, 416])
+    """
+
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        *,
+        augment: bool = True,
+        flip: bool = True,
+        color: bool = True,
+        brightness: float = 0.2,
+        contrast: float = 0.2,
+        saturation: float = 0.2,
+        hue: float = 0.1,
+        p_color: float = 0.5,
+        p_flip: float = 0.5,
+        drives_excluded: Iterable[str] = (),
+        seed: int = 0,
+    ) -> None:
+        self.root = Path(root)
+        index = self.root / "snippets.txt"
+        if not index.is_file():
+            raise FileNotFoundError(f"root: {index} does not exist (run examples.kitti.prepare)")
+        excluded = {d.removesuffix("_sync") for d in drives_excluded}
+        self.snippets: list[tuple[str, tuple[str, str, str]]] = []
+        for i, ln in enumerate(index.read_text().splitlines(), 1):
+            parts = ln.split()
+            if not parts:
+                continue
+            if len(parts) != 4:
+                raise ValueError(
+                    f"{index}:{i}: expected '<seq> <prev> <target> <next>', got {ln!r}"
+                )
+            seq = parts[0]
+            if seq in excluded or _drive_of(seq) in excluded:
+                continue
+            self.snippets.append((seq, (parts[1], parts[2], parts[3])))
+        self.augment, self.flip, self.color = augment, flip, color
+        self.jitter = (brightness, contrast, saturation, hue)
+        self.p_color, self.p_flip = p_color, p_flip
+        self.seed = seed
+        self.epoch = 0
+        self._K: dict[str, np.ndarray] = {}
+        self._poses: dict[str, dict[str, np.ndarray] | None] = {}
+
+    def __len__(self) -> int:
+        return len(self.snippets)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Change the augmentation draws (call once per epoch)."""
+        self.epoch = epoch
+
+    def _intrinsics(self, seq: str) -> np.ndarray:
+        if seq not in self._K:
+            path = self.root / seq / "cam.txt"
+            K = np.loadtxt(path, ndmin=2)
+            if K.shape != (3, 3):
+                raise ValueError(f"{path}: expected a 3x3 matrix, got shape {K.shape}")
+            self._K[seq] = K
+        return self._K[seq]
+
+    def _pose_table(self, seq: str) -> dict[str, np.ndarray] | None:
+        if seq not in self._poses:
+            path = self.root / seq / "poses.txt"
+            table = None
+            if path.is_file():
+                table = {}
+                for ln in path.read_text().splitlines():
+                    parts = ln.split()
+                    T = np.eye(4)
+                    T[:3] = np.array(parts[1:13], np.float64).reshape(3, 4)
+                    table[parts[0]] = T
+            self._poses[seq] = table
+        return self._poses[seq]
+
+    def _load(self, index: int) -> dict:
+        seq, frames = self.snippets[index]
+        d = self.root / seq
+        imgs = []
+        for f in frames:
+            img = cv2.imread(str(d / f"{f}.png"), cv2.IMREAD_COLOR)
+            if img is None:
+                raise FileNotFoundError(f"frame {d / f'{f}.png'} is missing or unreadable")
+            imgs.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+        images = torch.from_numpy(np.stack(imgs)).permute(0, 3, 1, 2).float().div_(255.0)
+        with np.load(d / "matches" / f"{frames[1]}.npz") as z:
+            matches = torch.from_numpy(z["matches"].astype(np.float32))
+            valid = torch.from_numpy(z["valid"].astype(bool))
+        item = {
+            "images": images,
+            "K": torch.from_numpy(self._intrinsics(seq).astype(np.float32)),
+            "matches": matches,
+            "valid": valid,
+            "seq": seq,
+            "frame": frames[1],
+            "flipped": False,
+        }
+        poses = self._pose_table(seq)
+        if poses is not None and all(f in poses for f in frames):
+            T = np.stack([poses[f] for f in frames]).astype(np.float32)
+            item["poses"] = torch.from_numpy(T)
+        gt = d / "depth" / f"{frames[1]}.npy"
+        if gt.is_file():
+            item["depth_gt"] = torch.from_numpy(np.load(gt).astype(np.float32))[None]
+        return item
+
+    def _color(self, images: torch.Tensor, g: torch.Generator) -> torch.Tensor:
+        import torchvision.transforms.functional as TF
+
+        b, c, s, h = self.jitter
+        u = torch.rand(4, generator=g)
+        factors = [1 + b * (2 * u[0] - 1), 1 + c * (2 * u[1] - 1), 1 + s * (2 * u[2] - 1),
+                   h * (2 * u[3] - 1)]
+        ops = [TF.adjust_brightness, TF.adjust_contrast, TF.adjust_saturation, TF.adjust_hue]
+        # One draw for the three frames: (3, 3, H, W) goes through each op as a batch, so every
+        # frame gets the same factors (contrast uses each frame's own mean grey, as torchvision).
+        for k in torch.randperm(4, generator=g).tolist():
+            images = ops[k](images, float(factors[k]))
+        return images.clamp_(0.0, 1.0)
+
+    def __getitem__(self, index: int) -> dict:
+        item = self._load(index)
+        if not self.augment:
+            return item
+        g = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch * 7_919 + index)
+        if self.color and float(torch.rand(1, generator=g)) < self.p_color:
+            item["images"] = self._color(item["images"], g)
+        if self.flip and float(torch.rand(1, generator=g)) < self.p_flip:
+            item = flip_snippet(item)
+        return item
