@@ -1,0 +1,129 @@
+"""KITTI / TUM trajectory readers and writers: round trips and malformed files."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given
+from hypothesis import strategies as st
+
+from geomloss.metrics import trajectory_io as io
+from tests.reference import metrics_ref as ref
+
+
+def _random_poses(rng: np.random.Generator, n: int) -> np.ndarray:
+    out = np.tile(np.eye(4), (n, 1, 1))
+    for i in range(n):
+        out[i, :3, :3] = ref.random_rotation_ref(rng)
+        out[i, :3, 3] = rng.standard_normal(3) * 10 ** rng.uniform(-3, 3)
+    return out
+
+
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 20))
+def test_kitti_round_trip_is_exact(seed: int, n: int) -> None:
+    poses = _random_poses(np.random.default_rng(seed), n)
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "poses.txt")
+        io.write_kitti(path, poses)
+        back = io.read_kitti(path)
+        lines = Path(path).read_text().splitlines()
+    np.testing.assert_array_equal(back, poses)
+    assert len(lines) == n and all(len(line.split()) == 12 for line in lines)
+
+
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 20))
+def test_tum_round_trip(seed: int, n: int) -> None:
+    rng = np.random.default_rng(seed)
+    poses = _random_poses(rng, n)
+    stamps = np.sort(rng.uniform(0, 1e9, n))
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "traj.tum"
+        io.write_tum(path, stamps, torch.tensor(poses))
+        t, back = io.read_tum(path)
+    np.testing.assert_array_equal(t, stamps)
+    np.testing.assert_allclose(back, poses, atol=1e-13 * (1 + np.abs(poses).max()))
+
+
+def test_tum_quaternion_convention() -> None:
+    # 90° about z: q = (0, 0, sin 45°, cos 45°), scalar last.
+    s = np.sqrt(0.5)
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "t.txt"
+        path.write_text(f"# comment\n\n1.0 0 0 0 0 0 {s} {s}\n2.0 0 0 0 0 0 0 2.0\n")
+        t, T = io.read_tum(path)
+        np.testing.assert_allclose(T[0, :3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-15)
+        np.testing.assert_allclose(T[1], np.eye(4))  # a non-unit quaternion is normalised
+        # A rotation near 180° keeps its precision through the writer (Shepperd's method).
+        R = ref.so3_exp_ref(np.array([0.0, np.pi - 1e-9, 0.0]))
+        P = np.eye(4)
+        P[:3, :3] = R
+        io.write_tum(path, [0.0], P[None])
+        np.testing.assert_allclose(io.read_tum(path)[1][0], P, atol=1e-14)
+
+
+def test_kitti_reader_accepts_real_world_formatting() -> None:
+    text = (
+        "1.000000e+00 9.043680e-12 2.326809e-11 5.551115e-17 9.043683e-12 1.000000e+00 "
+        "2.392370e-10 3.330669e-16 2.326810e-11 2.392370e-10 9.999999e-01 -4.440892e-16\n"
+        "  1 0 0 0.5\t0 1 0 0 0 0 1 1.5  \n\n"
+    )
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "gt.txt"
+        path.write_text(text)
+        P = io.read_kitti(path)
+    assert P.shape == (2, 4, 4)
+    np.testing.assert_allclose(P[1, :3, 3], [0.5, 0.0, 1.5])
+    np.testing.assert_array_equal(P[:, 3], [[0, 0, 0, 1]] * 2)
+
+
+@pytest.mark.parametrize(
+    "reader, text, line, what",
+    [
+        ("kitti", "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1\n", 2, "expected 12 numbers, got 11"),
+        ("kitti", "1 0 0 0 0 1 0 0 0 0 1 0\n\n1 0 0 0 0 1 0 x 0 0 1 0\n", 3, "cannot parse 'x'"),
+        ("kitti", "1 0 0 0 0 1 0 0 0 0 1 nan\n", 1, "non-finite"),
+        ("tum", "# header\n0 0 0 0 0 0 0 1\n1 0 0 0 0 0 1\n", 3, "expected 8 numbers, got 7"),
+        ("tum", "0 0 0 0 0 0 0 0\n", 1, "quaternion"),
+        ("tum", "0 0 0 0 0 0 0 1 9\n", 1, "expected 8 numbers, got 9"),
+        ("tum", "0 0 0 inf 0 0 0 1\n", 1, "non-finite"),
+    ],
+)
+def test_malformed_files_name_file_and_line(reader: str, text: str, line: int, what: str) -> None:
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "bad_traj.txt"
+        path.write_text(text)
+        fn = io.read_kitti if reader == "kitti" else io.read_tum
+        with pytest.raises(io.TrajectoryFormatError) as err:
+            fn(path)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}:{line}: "), msg
+    assert what in msg
+    assert isinstance(err.value, ValueError)
+
+
+@pytest.mark.parametrize("reader", [io.read_kitti, io.read_tum])
+def test_empty_file_raises_naming_the_file(reader) -> None:
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "empty.txt"
+        path.write_text("\n# only a comment\n")
+        with pytest.raises(io.TrajectoryFormatError, match="empty.txt: no poses"):
+            reader(path)
+
+
+def test_writers_bad_input() -> None:
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "out.txt"
+        with pytest.raises(ValueError, match="poses"):
+            io.write_kitti(path, np.eye(4))
+        with pytest.raises(ValueError, match="poses"):
+            io.write_kitti(path, np.full((2, 3, 4), np.nan))
+        with pytest.raises(ValueError, match="timestamps"):
+            io.write_tum(path, [0.0, 1.0], np.eye(4)[None])
+        # (N, 3, 4) KITTI rows are accepted by both writers.
+        io.write_tum(path, [0.0], np.eye(4)[None, :3])
+        assert io.read_tum(path)[1].shape == (1, 4, 4)
