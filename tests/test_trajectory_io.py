@@ -127,3 +127,36 @@ def test_writers_bad_input() -> None:
         # (N, 3, 4) KITTI rows are accepted by both writers.
         io.write_tum(path, [0.0], np.eye(4)[None, :3])
         assert io.read_tum(path)[1].shape == (1, 4, 4)
+
+
+def test_trajectory_ape_script_end_to_end(capsys: pytest.CaptureFixture[str]) -> None:
+    # The user-facing tool on synthetic files: a Sim(3)-transformed copy of a ground truth has
+    # zero APE and the inverse scale, in both formats; the plot is written.
+    pytest.importorskip("matplotlib")  # an "examples" extra
+    from examples import trajectory_ape
+
+    rng = np.random.default_rng(0)
+    gt = _random_poses(rng, 30)
+    gt[:, :3, 3] = np.cumsum(rng.standard_normal((30, 3)), axis=0)
+    est = gt.copy()
+    R = ref.random_rotation_ref(rng)
+    est[:, :3, 3] = 0.25 * gt[:, :3, 3] @ R.T + 3.0
+    est[:, :3, :3] = R @ gt[:, :3, :3]
+    with tempfile.TemporaryDirectory() as d:
+        io.write_kitti(f"{d}/gt.txt", gt)
+        io.write_kitti(f"{d}/est.txt", est)
+        stamps = np.arange(30) * 0.1
+        io.write_tum(f"{d}/gt.tum", stamps, gt)
+        io.write_tum(f"{d}/est.tum", stamps[5:] + 0.003, est[5:])  # later start, small offset
+        assert trajectory_ape.main(["--gt", f"{d}/gt.txt", "--est", f"{d}/est.txt",
+                                    "--plot", f"{d}/ape.png"]) == 0
+        out = capsys.readouterr().out
+        assert "scale   4.000000" in out and "rmse    0.000000 m" in out
+        assert Path(f"{d}/ape.png").stat().st_size > 10_000
+        assert trajectory_ape.main(["--gt", f"{d}/gt.tum", "--est", f"{d}/est.tum",
+                                    "--format", "tum"]) == 0
+        out = capsys.readouterr().out
+        assert "25 frames" in out and "max     0.000000 m" in out
+        Path(f"{d}/bad.txt").write_text("1 2 3\n")
+        assert trajectory_ape.main(["--gt", f"{d}/gt.txt", "--est", f"{d}/bad.txt"]) == 1
+        assert "bad.txt:1:" in capsys.readouterr().err
