@@ -18,12 +18,20 @@ from __future__ import annotations
 
 import torch
 
-from geomloss._checks import check_tensor
+from geomloss._checks import check_choice, check_tensor
 
 __all__ = [
     "hat",
     "so3_exp",
     "so3_log",
+    "se3_exp",
+    "se3_log",
+    "se3_inverse",
+    "transform_points",
+    "euler_to_matrix",
+    "pose_vec_to_matrix",
+    "matrix_to_pose_vec",
+    "triplet_pose",
 ]
 
 _ROTATIONS = ("axis_angle", "euler")
@@ -222,3 +230,297 @@ def so3_log(R: torch.Tensor) -> torch.Tensor:
     c_pi = torch.where(near_pi, c, -torch.ones_like(c))
     omega_pi = torch.atan2(d, c_pi)[..., None] * n
     return torch.where(near_pi[..., None], omega_pi, omega)
+
+
+# --------------------------------------------------------------------------------------------
+# SE(3)
+# --------------------------------------------------------------------------------------------
+
+
+def _assemble(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    """[[R, t], [0, 0, 0, 1]] from (..., 3, 3) and (..., 3) (broadcast)."""
+    batch = torch.broadcast_shapes(R.shape[:-2], t.shape[:-1])
+    top = torch.cat((R.expand(batch + (3, 3)), t.expand(batch + (3,))[..., None]), dim=-1)
+    bottom = torch.zeros(4, dtype=R.dtype, device=R.device)
+    bottom[3] = 1
+    return torch.cat((top, bottom.expand(batch + (1, 4))), dim=-2)
+
+
+def se3_exp(xi: torch.Tensor) -> torch.Tensor:
+    r"""Pose matrix of an se(3) tangent vector :math:`\xi = [\rho, \omega]`.
+
+    .. math:: T = \begin{bmatrix} R & V\rho \\ 0 & 1 \end{bmatrix},\quad
+              R = \exp([\omega]_\times),\quad
+              V = I + \frac{1-\cos\theta}{\theta^2}K + \frac{\theta-\sin\theta}{\theta^3}K^2.
+
+    ``V rho`` is evaluated as ``A rho + B (omega x rho) + C (omega . rho) omega`` with
+    ``A = sin t / t``, ``B = (1 - cos t)/t**2``, ``C = (t - sin t)/t**3`` (using
+    ``K^2 = omega omega^T - t^2 I``). ``B`` is computed as ``2 sin^2(t/2) / t^2``, which has no
+    cancellation, and all three switch to series below a dtype-dependent angle, so the
+    translation stays accurate in float32 at tiny angles.
+
+    Args:
+        xi: tangent vectors ``(..., 6)``, translation part ``rho`` first, axis-angle ``omega``
+            second (Sophus / kornia / pytorch3d order).
+
+    Returns:
+        pose matrices ``(..., 4, 4)``.
+
+    Example:
+        >>> xi = torch.tensor([1.0, 0.0, 0.0, 0.0, 0.0, torch.pi / 2])
+        >>> se3_exp(xi)[:3, 3].round(decimals=4)
+        tensor([0.6366, 0.6366, 0.0000])
+        >>> se3_exp(torch.zeros(2, 5, 6)).shape
+        torch.Size([2, 5, 4, 4])
+    """
+    check_tensor(xi, "xi", ("...", 6))
+    rho, omega = xi[..., :3], xi[..., 3:]
+    theta2 = (omega * omega).sum(-1)
+    a, b, c = _abc(theta2)
+    R = _so3_exp(omega, a, b, theta2)
+    w_dot_rho = (omega * rho).sum(-1, keepdim=True)
+    t = a[..., None] * rho + b[..., None] * torch.linalg.cross(omega, rho, dim=-1)
+    t = t + (c[..., None] * w_dot_rho) * omega
+    return _assemble(R, t)
+
+
+def se3_log(T: torch.Tensor) -> torch.Tensor:
+    r"""se(3) tangent vector :math:`[\rho, \omega]` of a pose matrix (principal range).
+
+    .. math:: \omega = \log(R)^\vee,\quad \rho = V^{-1} t,\quad
+              V^{-1} = I - \tfrac12 K + \frac{1}{\theta^2}\Big(1 -
+              \frac{\theta}{2}\cot\frac{\theta}{2}\Big) K^2.
+
+    The ``K^2`` coefficient is a series below a dtype-dependent angle and finite up to and at
+    ``pi`` (``1/pi^2``). ``omega`` comes from :func:`so3_log` (``|omega| <= pi``).
+
+    Args:
+        T: pose matrices ``(..., 4, 4)`` (the last row is not read).
+
+    Returns:
+        tangent vectors ``(..., 6)`` = ``[rho, omega]``.
+
+    Example:
+        >>> xi = torch.tensor([0.5, -1.0, 2.0, 0.1, 0.2, -0.3], dtype=torch.float64)
+        >>> se3_log(se3_exp(xi)).round(decimals=6).tolist()
+        [0.5, -1.0, 2.0, 0.1, 0.2, -0.3]
+    """
+    check_tensor(T, "T", ("...", 4, 4))
+    omega = so3_log(T[..., :3, :3])
+    t = T[..., :3, 3]
+    theta2 = (omega * omega).sum(-1)
+    a, b = _abc(theta2, need_c=False)
+    d = _vinv_coefficient(theta2, a, b)
+    # K^2 t = omega (omega . t) - theta^2 t.
+    k2t = omega * (omega * t).sum(-1, keepdim=True) - theta2[..., None] * t
+    rho = t - 0.5 * torch.linalg.cross(omega, t, dim=-1) + d[..., None] * k2t
+    return torch.cat((rho, omega), dim=-1)
+
+
+def se3_inverse(T: torch.Tensor) -> torch.Tensor:
+    r"""Closed-form inverse of a pose, :math:`T^{-1} = [R^\top, -R^\top t]`.
+
+    ``se3_inverse(T_ab)`` is ``T_ba``. Exact for rigid transforms (no matrix inversion).
+
+    Args:
+        T: pose matrices ``(..., 4, 4)``.
+
+    Returns:
+        inverse poses ``(..., 4, 4)``.
+
+    Example:
+        >>> T = se3_exp(torch.tensor([1.0, 2.0, 3.0, 0.3, -0.2, 0.1]))
+        >>> torch.allclose(se3_inverse(T) @ T, torch.eye(4), atol=1e-6)
+        True
+    """
+    check_tensor(T, "T", ("...", 4, 4))
+    Rt = T[..., :3, :3].transpose(-1, -2)
+    t = -(Rt @ T[..., :3, 3:4]).squeeze(-1)
+    return _assemble(Rt, t)
+
+
+def transform_points(T_ab: torch.Tensor, X_b: torch.Tensor) -> torch.Tensor:
+    r"""Map points from frame ``b`` into frame ``a``: :math:`X_a = R X_b + t`.
+
+    Args:
+        T_ab: poses ``(..., 4, 4)``.
+        X_b: points ``(..., N, 3)`` in frame ``b``; the leading dims broadcast with ``T_ab``'s.
+
+    Returns:
+        points ``(..., N, 3)`` in frame ``a`` (broadcast leading dims).
+
+    Example:
+        >>> T_ab = se3_exp(torch.tensor([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        >>> transform_points(T_ab, torch.zeros(2, 4, 3)).shape
+        torch.Size([2, 4, 3])
+        >>> transform_points(T_ab, torch.zeros(1, 3))
+        tensor([[1., 0., 0.]])
+    """
+    check_tensor(T_ab, "T_ab", ("...", 4, 4))
+    check_tensor(X_b, "X_b", ("...", None, 3), like=T_ab)
+    try:
+        torch.broadcast_shapes(T_ab.shape[:-2], X_b.shape[:-2])
+    except RuntimeError:
+        raise ValueError(
+            f"X_b: expected leading dims broadcastable with T_ab's {tuple(T_ab.shape[:-2])}, "
+            f"got shape {tuple(X_b.shape)}"
+        ) from None
+    R = T_ab[..., :3, :3]
+    t = T_ab[..., None, :3, 3]
+    return X_b @ R.transpose(-1, -2) + t
+
+
+# --------------------------------------------------------------------------------------------
+# Pose-network vectors and Euler angles
+# --------------------------------------------------------------------------------------------
+
+
+def euler_to_matrix(angles: torch.Tensor) -> torch.Tensor:
+    r"""Rotation matrix of Euler angles in SfMLearner's convention :math:`R = R_x R_y R_z`.
+
+    ``R_z`` is applied to a point first, then ``R_y``, then ``R_x``; each is the usual
+    right-handed elementary rotation (e.g. :math:`R_z = [[c, -s, 0], [s, c, 0], [0, 0, 1]]`).
+    Equivalent to SciPy's intrinsic ``Rotation.from_euler("XYZ", angles)``.
+
+    Args:
+        angles: ``(..., 3)`` = ``(rx, ry, rz)`` in radians.
+
+    Returns:
+        rotation matrices ``(..., 3, 3)``.
+
+    Example:
+        >>> euler_to_matrix(torch.tensor([0.0, 0.0, torch.pi / 2])).round(decimals=4).abs()
+        tensor([[0., 1., 0.],
+                [1., 0., 0.],
+                [0., 0., 1.]])
+    """
+    check_tensor(angles, "angles", ("...", 3))
+    c = angles.cos()
+    s = angles.sin()
+    cx, cy, cz = c.unbind(-1)
+    sx, sy, sz = s.unbind(-1)
+    entries = (
+        cy * cz,
+        -cy * sz,
+        sy,
+        cx * sz + sx * sy * cz,
+        cx * cz - sx * sy * sz,
+        -sx * cy,
+        sx * sz - cx * sy * cz,
+        sx * cz + cx * sy * sz,
+        cx * cy,
+    )
+    return torch.stack(entries, dim=-1).reshape(angles.shape + (3,))
+
+
+def _matrix_to_euler(R: torch.Tensor) -> torch.Tensor:
+    # R = Rx Ry Rz: R02 = sy, (R00, R01) = cy (cz, -sz), (R12, R22) = cy (-sx, cx).
+    r00, r01, r02 = R[..., 0, 0], R[..., 0, 1], R[..., 0, 2]
+    cy2 = r00 * r00 + r01 * r01
+    # Gimbal lock (cy below rounding): only rx + rz or rx - rz is defined; take rz = 0, then
+    # (R21, R11) = (sx, cx). Each atan2 / sqrt sees a substituted (0, 1) / 1 where its branch is
+    # not selected, so none meets (0, 0) or sqrt(0) (double-where).
+    lock = cy2 < torch.finfo(R.dtype).eps ** 2
+    one = torch.ones_like(cy2)
+    zero = torch.zeros_like(cy2)
+    cy = torch.where(lock, zero, torch.where(lock, one, cy2).sqrt())
+    ry = torch.atan2(r02, cy)
+    rx_free = torch.atan2(
+        torch.where(lock, zero, -R[..., 1, 2]), torch.where(lock, one, R[..., 2, 2])
+    )
+    rz_free = torch.atan2(torch.where(lock, zero, -r01), torch.where(lock, one, r00))
+    rx_lock = torch.atan2(
+        torch.where(lock, R[..., 2, 1], zero), torch.where(lock, R[..., 1, 1], one)
+    )
+    rx = torch.where(lock, rx_lock, rx_free)
+    rz = torch.where(lock, zero, rz_free)
+    return torch.stack((rx, ry, rz), dim=-1)
+
+
+def pose_vec_to_matrix(vec: torch.Tensor, rotation: str = "axis_angle") -> torch.Tensor:
+    r"""Pose matrix of a pose-network vector ``[tx, ty, tz, rx, ry, rz]`` (SfMLearner style).
+
+    ``R`` comes from the rotation part (:func:`so3_exp` for ``"axis_angle"``,
+    :func:`euler_to_matrix` for ``"euler"``) and ``t = [tx, ty, tz]`` is used **as is** —
+    this is *not* :func:`se3_exp` (whose translation is ``V rho``).
+
+    Args:
+        vec: ``(..., 6)`` pose vectors.
+        rotation: ``"axis_angle"`` (default) or ``"euler"`` (``R = Rx Ry Rz``).
+
+    Returns:
+        pose matrices ``(..., 4, 4)``.
+
+    Example:
+        >>> T = pose_vec_to_matrix(torch.tensor([1.0, 2.0, 3.0, 0.0, 0.0, 0.1]))
+        >>> T[:3, 3]
+        tensor([1., 2., 3.])
+        >>> pose_vec_to_matrix(torch.zeros(4, 6), rotation="euler").shape
+        torch.Size([4, 4, 4])
+    """
+    check_tensor(vec, "vec", ("...", 6))
+    check_choice(rotation, "rotation", _ROTATIONS)
+    r = vec[..., 3:]
+    R = so3_exp(r) if rotation == "axis_angle" else euler_to_matrix(r)
+    return _assemble(R, vec[..., :3])
+
+
+def matrix_to_pose_vec(T: torch.Tensor, rotation: str = "axis_angle") -> torch.Tensor:
+    r"""Inverse of :func:`pose_vec_to_matrix`: ``[tx, ty, tz, rx, ry, rz]`` of a pose.
+
+    For ``"axis_angle"`` the rotation part is :func:`so3_log` (norm in ``[0, pi]``); for
+    ``"euler"`` it is the ``R = Rx Ry Rz`` decomposition with ``ry`` in ``[-pi/2, pi/2]`` and
+    ``rx, rz`` in ``(-pi, pi]`` (at gimbal lock, ``|ry| = pi/2``, ``rz = 0`` is chosen).
+
+    Args:
+        T: pose matrices ``(..., 4, 4)``.
+        rotation: ``"axis_angle"`` (default) or ``"euler"``.
+
+    Returns:
+        pose vectors ``(..., 6)``.
+
+    Example:
+        >>> v = torch.tensor([1.0, 2.0, 3.0, 0.1, -0.2, 0.3], dtype=torch.float64)
+        >>> matrix_to_pose_vec(pose_vec_to_matrix(v, "euler"), "euler").round(decimals=6).tolist()
+        [1.0, 2.0, 3.0, 0.1, -0.2, 0.3]
+    """
+    check_tensor(T, "T", ("...", 4, 4))
+    check_choice(rotation, "rotation", _ROTATIONS)
+    R = T[..., :3, :3]
+    r = so3_log(R) if rotation == "axis_angle" else _matrix_to_euler(R)
+    return torch.cat((T[..., :3, 3], r), dim=-1)
+
+
+def triplet_pose(T_12: torch.Tensor, T_32: torch.Tensor) -> torch.Tensor:
+    r"""Chain the two relative poses of a 3-view snippet: :math:`T_{31} = T_{32} T_{12}^{-1}`.
+
+    With target frame 2 the pose network gives ``T_12`` (paper: :math:`T_{2\to1}`) and
+    ``T_32`` (:math:`T_{2\to3}`); ``T_31`` maps frame-1 points into frame 3 through frame 2
+    (DESIGN §4.6, paper Eq. 9). **The paper prints** :math:`T_{1\to3} = T_{2\to1}^{-1}
+    T_{2\to3}`, the product in the opposite (camera-pose) convention; with its own Eq. 1 the
+    order implemented here is the correct one: ``transform_points(T_31, X_1) ==
+    transform_points(T_32, transform_points(se3_inverse(T_12), X_1))``.
+
+    Args:
+        T_12: poses ``(..., 4, 4)`` mapping frame-2 points into frame 1.
+        T_32: poses ``(..., 4, 4)`` mapping frame-2 points into frame 3 (dims broadcast).
+
+    Returns:
+        ``T_31`` ``(..., 4, 4)`` mapping frame-1 points into frame 3.
+
+    Example:
+        >>> T_12 = se3_exp(torch.tensor([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        >>> T_32 = se3_exp(torch.tensor([-1.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        >>> triplet_pose(T_12, T_32)[:3, 3]
+        tensor([-2.,  0.,  0.])
+    """
+    check_tensor(T_12, "T_12", ("...", 4, 4))
+    check_tensor(T_32, "T_32", ("...", 4, 4), like=T_12)
+    try:
+        torch.broadcast_shapes(T_12.shape[:-2], T_32.shape[:-2])
+    except RuntimeError:
+        raise ValueError(
+            f"T_32: expected leading dims broadcastable with T_12's {tuple(T_12.shape[:-2])}, "
+            f"got shape {tuple(T_32.shape)}"
+        ) from None
+    return T_32 @ se3_inverse(T_12)

@@ -8,6 +8,7 @@ exactly pi).
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -243,3 +244,379 @@ def test_so3_bad_inputs():
         se3.so3_log(np.eye(3))
     with pytest.raises(ValueError, match="v: expected shape"):
         se3.hat(torch.zeros(2))
+
+
+# --------------------------------------------------------------------------------------------
+# se3_exp / se3_log
+# --------------------------------------------------------------------------------------------
+
+
+def _twist(xi: np.ndarray) -> np.ndarray:
+    M = np.zeros((4, 4))
+    M[:3, :3] = ref.hat1(xi[3:])
+    M[:3, 3] = xi[:3]
+    return M
+
+
+@given(seed=seeds, regime=regimes)
+def test_se3_reference_matches_expm(seed, regime):
+    from scipy.linalg import expm
+
+    rng = np.random.default_rng(seed)
+    xi = _xi(rng, (4,), regime)
+    want = np.stack([expm(_twist(x)) for x in xi])
+    np.testing.assert_allclose(ref.se3_exp_ref(xi), want, atol=1e-11)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@given(seed=seeds, shape=shapes, regime=regimes)
+def test_se3_exp_matches_reference(dtype, seed, shape, regime):
+    rng = np.random.default_rng(seed)
+    xi = _t(_xi(rng, shape, regime), dtype)
+    T = se3.se3_exp(xi)
+    assert T.shape == shape + (4, 4) and T.dtype == dtype
+    _assert_close(T, ref.se3_exp_ref(_np(xi)), dtype)
+
+
+def _assert_se3_log_close(got: torch.Tensor, T: np.ndarray, dtype: torch.dtype):
+    """se3_log vs the reference; at pi the other log (-omega, V(-omega)^-1 t) is accepted."""
+    want = ref.se3_log_ref(T).reshape(-1, 6)
+    g = _np(got).reshape(-1, 6)
+    Tf = T.reshape(-1, 4, 4)
+    near = np.linalg.norm(want[:, 3:], axis=-1) > PI - (1e-3 if dtype == torch.float32 else 1e-9)
+    for i in np.flatnonzero(near & (np.sum(g[:, 3:] * want[:, 3:], -1) < 0)):
+        w = -want[i, 3:]
+        want[i] = np.concatenate([np.linalg.solve(ref._V1(w), Tf[i, :3, 3]), w])
+    tol = TOL[dtype]
+    # float32 near pi: rho = V^-1 t inherits omega's O(eps / sin theta) rounding; allow 10x.
+    np.testing.assert_allclose(g, want, atol=tol["atol"] * 10, rtol=tol["rtol"] * 10)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@given(seed=seeds, shape=shapes, regime=regimes)
+def test_se3_log_matches_reference(dtype, seed, shape, regime):
+    rng = np.random.default_rng(seed)
+    T = _t(ref.se3_exp_ref(_xi(rng, shape, regime)), dtype)
+    xi = se3.se3_log(T)
+    assert xi.shape == shape + (6,) and xi.dtype == dtype
+    _assert_se3_log_close(xi, _np(T), dtype)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@given(seed=seeds, shape=shapes, regime=regimes)
+def test_se3_properties(dtype, seed, shape, regime):
+    rng = np.random.default_rng(seed)
+    tol = TOL[dtype]
+    xi = _t(_xi(rng, shape, regime), dtype)
+    T = se3.se3_exp(xi)
+    # exp o log = id on SE(3) (including pi, where log picks one of two tangents).
+    torch.testing.assert_close(se3.se3_exp(se3.se3_log(T)), T, atol=10 * tol["atol"], rtol=0)
+    # log o exp = id on the principal range (regimes below pi).
+    if regime in ("generic", "tiny"):
+        torch.testing.assert_close(se3.se3_log(T), xi, atol=10 * tol["atol"], rtol=0)
+    # Rotation block is orthonormal with det 1; the last row is exact.
+    R = T[..., :3, :3]
+    torch.testing.assert_close(
+        R @ R.transpose(-1, -2), torch.eye(3, dtype=dtype).expand_as(R), **tol
+    )
+    torch.testing.assert_close(torch.linalg.det(R), torch.ones(shape, dtype=dtype), **tol)
+    assert torch.equal(
+        T[..., 3, :], torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=dtype).expand(shape + (4,))
+    )
+    # Inverse: T T^-1 = I, and it matches a general matrix inverse and the reference.
+    Ti = se3.se3_inverse(T)
+    torch.testing.assert_close(T @ Ti, torch.eye(4, dtype=dtype).expand_as(T), **tol)
+    torch.testing.assert_close(Ti, torch.linalg.inv(T), atol=10 * tol["atol"], rtol=0)
+    _assert_close(Ti, ref.se3_inverse_ref(_np(T)), dtype, scale=10.0)
+    # Associativity of composition, and transform_points is a group action.
+    T2 = se3.se3_exp(_t(_xi(rng, shape, "generic"), dtype))
+    T3 = se3.se3_exp(_t(_xi(rng, shape, "mixed"), dtype))
+    torch.testing.assert_close((T @ T2) @ T3, T @ (T2 @ T3), atol=10 * tol["atol"], rtol=0)
+    X = _t(rng.normal(size=shape + (7, 3)), dtype)
+    torch.testing.assert_close(
+        se3.transform_points(T @ T2, X),
+        se3.transform_points(T, se3.transform_points(T2, X)),
+        atol=10 * tol["atol"],
+        rtol=0,
+    )
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_se3_exp_float32_translation_at_tiny_angles(dtype):
+    """The translation V rho stays accurate at tiny angles (vs the float64 reference).
+
+    A naive B = (1 - cos t) / t**2 in float32 is 0 at t = 1e-4 and off by ~10 % at t = 1e-3
+    (cancellation), an error of ~t |rho| / 2 in t; checked below to make sure this test would
+    catch it.
+    """
+    rng = np.random.default_rng(0)
+    angles = np.logspace(-8, -1, 29)
+    axis = rng.normal(size=(29, 3))
+    axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+    rho = rng.normal(size=(29, 3)) * 5.0
+    xi = _t(np.concatenate([rho, axis * angles[:, None]], -1), dtype)
+    want = ref.se3_exp_ref(_np(xi))[:, :3, 3]
+    got = _np(se3.se3_exp(xi)[:, :3, 3])
+    scale = np.linalg.norm(_np(xi[:, :3]), axis=-1, keepdims=True)
+    eps = torch.finfo(dtype).eps
+    err = np.abs(got - want).max(-1, keepdims=True)
+    np.testing.assert_array_less(err, 4 * eps * scale)
+    if dtype == torch.float32:
+        w = xi[:, 3:]
+        th = w.norm(dim=-1, keepdim=True)
+        naive_b = (1 - th.cos()) / th**2
+        naive = xi[:, :3] + naive_b * torch.linalg.cross(w, xi[:, :3], dim=-1)
+        assert np.abs(_np(naive) - want).max() > 100 * 4 * eps * scale.max()
+
+
+# --------------------------------------------------------------------------------------------
+# transform_points, Euler angles, pose vectors, triplet chaining
+# --------------------------------------------------------------------------------------------
+
+BROADCAST = [
+    ((), (5, 3)),
+    ((4,), (4, 6, 3)),
+    ((2, 1), (3, 2, 3)),
+    ((3,), (1, 3)),
+    ((2, 3), (2, 3, 1, 3)),
+]
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("shapes_", BROADCAST, ids=str)
+@given(seed=seeds)
+def test_transform_points_matches_reference(dtype, shapes_, seed):
+    t_batch, x_shape = shapes_
+    rng = np.random.default_rng(seed)
+    T = _t(ref.se3_exp_ref(_xi(rng, t_batch, "mixed")), dtype)
+    X = _t(rng.normal(size=x_shape) * 3, dtype)
+    got = se3.transform_points(T, X)
+    want = ref.transform_points_ref(_np(T), _np(X))
+    assert got.shape == want.shape
+    _assert_close(got, want, dtype, scale=10.0)
+
+
+def _euler_angles(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+    a = rng.uniform(-PI, PI, size=shape + (3,))
+    a[..., 1] /= 2  # ry in [-pi/2, pi/2]: the principal range of the decomposition
+    return a
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@given(seed=seeds, shape=shapes)
+def test_euler_to_matrix_matches_reference(dtype, seed, shape):
+    rng = np.random.default_rng(seed)
+    a = _t(rng.uniform(-2 * PI, 2 * PI, size=shape + (3,)), dtype)
+    R = se3.euler_to_matrix(a)
+    assert R.shape == shape + (3, 3)
+    _assert_close(R, ref.euler_to_matrix_ref(_np(a)), dtype)
+    scipy_R = Rotation.from_euler("XYZ", _np(a).reshape(-1, 3)).as_matrix()
+    _assert_close(R.reshape(-1, 3, 3), scipy_R, dtype)
+    # z is applied first: R = Rx Ry Rz, each elementary factor from the function itself.
+    z = torch.zeros_like(a[..., 0])
+    Rx = se3.euler_to_matrix(torch.stack([a[..., 0], z, z], -1))
+    Ry = se3.euler_to_matrix(torch.stack([z, a[..., 1], z], -1))
+    Rz = se3.euler_to_matrix(torch.stack([z, z, a[..., 2]], -1))
+    torch.testing.assert_close(R, Rx @ Ry @ Rz, **TOL[dtype])
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("rotation", ["axis_angle", "euler"])
+@given(seed=seeds, shape=shapes)
+def test_pose_vec_round_trip(dtype, rotation, seed, shape):
+    rng = np.random.default_rng(seed)
+    if rotation == "euler":
+        r = _euler_angles(rng, shape)
+    else:
+        r = _omega(rng, shape, "generic")
+    vec = _t(np.concatenate([rng.normal(size=shape + (3,)), r], -1), dtype)
+    T = se3.pose_vec_to_matrix(vec, rotation=rotation)
+    assert T.shape == shape + (4, 4)
+    _assert_close(T, ref.pose_vec_to_matrix_ref(_np(vec), rotation), dtype)
+    # The translation is used as is (SfMLearner), not V rho.
+    assert torch.equal(T[..., :3, 3], vec[..., :3])
+    back = se3.matrix_to_pose_vec(T, rotation=rotation)
+    _assert_close(back, ref.matrix_to_pose_vec_ref(_np(T), rotation), dtype, scale=10.0)
+    torch.testing.assert_close(back, vec, atol=10 * TOL[dtype]["atol"], rtol=0)
+    if rotation == "euler":
+        scipy_a = Rotation.from_matrix(_np(T[..., :3, :3]).reshape(-1, 3, 3)).as_euler("XYZ")
+        _assert_close(back[..., 3:].reshape(-1, 3), scipy_a, dtype, scale=10.0)
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_matrix_to_euler_gimbal_lock(dtype):
+    # ry = +-pi/2: only rx +- rz is determined; the decomposition must reproduce R and stay finite.
+    a = _t([[0.3, PI / 2, -0.4], [-1.0, -PI / 2, 2.0], [0.0, PI / 2, 0.0]], dtype)
+    T = se3.pose_vec_to_matrix(torch.cat([torch.zeros_like(a), a], -1), rotation="euler")
+    T = T.detach().requires_grad_()
+    back = se3.matrix_to_pose_vec(T, rotation="euler")
+    torch.testing.assert_close(
+        se3.euler_to_matrix(back[..., 3:]), T[..., :3, :3], atol=10 * TOL[dtype]["atol"], rtol=0
+    )
+    (g,) = torch.autograd.grad(back.sum(), T)
+    assert torch.isfinite(g).all()
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@given(seed=seeds, shape=shapes)
+def test_triplet_pose(dtype, seed, shape):
+    rng = np.random.default_rng(seed)
+    T_12 = se3.se3_exp(_t(_xi(rng, shape, "mixed"), dtype))
+    T_32 = se3.se3_exp(_t(_xi(rng, shape, "mixed"), dtype))
+    X_1 = _t(rng.normal(size=shape + (6, 3)) * 3, dtype)
+    T_31 = se3.triplet_pose(T_12, T_32)
+    tol = 10 * TOL[dtype]["atol"]
+    # DESIGN §4.6: frame 1 -> frame 2 (by T_12^-1) -> frame 3 (by T_32).
+    torch.testing.assert_close(
+        se3.transform_points(T_31, X_1),
+        se3.transform_points(T_32, se3.transform_points(se3.se3_inverse(T_12), X_1)),
+        atol=tol,
+        rtol=0,
+    )
+    _assert_close(T_31, ref.triplet_pose_ref(_np(T_12), _np(T_32)), dtype, scale=10.0)
+    # The paper's printed order T_12^-1 T_32 is a different map (unless the poses commute).
+    if shape == (5,):
+        paper = se3.se3_inverse(T_12) @ T_32
+        assert (paper - T_31).abs().max() > 1e-3
+
+
+# --------------------------------------------------------------------------------------------
+# Gradients of the SE(3) ops at the singular points
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", list(SPECIAL))
+def test_se3_exp_gradcheck(name):
+    xi = _special_xi(name).requires_grad_()
+    assert gradcheck(se3.se3_exp, (xi,))
+
+
+@pytest.mark.parametrize("name", list(SPECIAL))
+def test_se3_log_gradcheck(name):
+    """As for so3_log: at exactly pi (no derivative exists) exp(log(T)) is checked instead."""
+    T = se3.se3_exp(_special_xi(name)).detach().requires_grad_()
+    if name == "pi":
+        assert gradcheck(lambda T: se3.se3_exp(se3.se3_log(T)), (T,))
+        (g,) = torch.autograd.grad(se3.se3_log(T).sum(), T)
+        assert torch.isfinite(g).all()
+    else:
+        assert gradcheck(se3.se3_log, (T,))
+
+
+@pytest.mark.parametrize("name", list(SPECIAL))
+def test_pose_ops_gradcheck(name):
+    xi = _special_xi(name)
+    T = se3.se3_exp(xi).detach().requires_grad_()
+    T2 = se3.se3_exp(_special_xi("random")[..., [2, 0, 1, 5, 3, 4]]).detach().requires_grad_()
+    X = torch.randn(
+        T.shape[:-2] + (4, 3), dtype=torch.float64, generator=torch.Generator().manual_seed(0)
+    )
+    X.requires_grad_()
+    assert gradcheck(se3.se3_inverse, (T,))
+    assert gradcheck(se3.transform_points, (T, X))
+    assert gradcheck(se3.triplet_pose, (T, T2))
+    vec = xi.detach().requires_grad_()
+    assert gradcheck(lambda v: se3.pose_vec_to_matrix(v, "axis_angle"), (vec,))
+    assert gradcheck(lambda v: se3.pose_vec_to_matrix(v, "euler"), (vec,))
+    assert gradcheck(se3.euler_to_matrix, (vec[..., 3:],))
+    if name != "pi":  # the axis-angle part is so3_log (see test_so3_log_gradcheck)
+        assert gradcheck(lambda T: se3.matrix_to_pose_vec(T, "axis_angle"), (T,))
+    Te = se3.pose_vec_to_matrix(xi, "euler").detach().requires_grad_()
+    assert gradcheck(lambda T: se3.matrix_to_pose_vec(T, "euler"), (Te,))
+
+
+@pytest.mark.parametrize("name", list(SPECIAL))
+def test_se3_float32_gradients_finite(name):
+    xi = _special_xi(name, torch.float32).requires_grad_()
+    T = se3.se3_exp(xi)
+    (gx,) = torch.autograd.grad((T * torch.arange(16.0).reshape(4, 4)).sum(), xi)
+    assert torch.isfinite(gx).all()
+    T = T.detach().requires_grad_()
+    (gT,) = torch.autograd.grad(se3.se3_log(T).sum(), T)
+    assert torch.isfinite(gT).all()
+    for rotation in ("axis_angle", "euler"):
+        vec = xi.detach().requires_grad_()
+        Tv = se3.pose_vec_to_matrix(vec, rotation)
+        back = se3.matrix_to_pose_vec(Tv, rotation)
+        (gv,) = torch.autograd.grad(back.sum() + Tv.sum(), vec)
+        assert torch.isfinite(gv).all()
+
+
+# --------------------------------------------------------------------------------------------
+# torch.compile and bad inputs
+# --------------------------------------------------------------------------------------------
+
+
+# The dynamo "aot_eager" backend traces the whole graph (fullgraph=True fails on any graph break)
+# and its backward through AOT autograd, in ~4 s. The inductor backend additionally generates and
+# compiles C++ (or Triton on a GPU); cold, that takes about a minute on the 2-core CI machine, so
+# it runs only with GEOMLOSS_TEST_INDUCTOR=1 (it passes on CPU here: same values as eager).
+COMPILE_BACKENDS = [
+    "aot_eager",
+    pytest.param(
+        "inductor",
+        marks=pytest.mark.skipif(
+            os.environ.get("GEOMLOSS_TEST_INDUCTOR") != "1",
+            reason="cold inductor C++ compile takes ~1 min; set GEOMLOSS_TEST_INDUCTOR=1",
+        ),
+    ),
+]
+
+
+@pytest.mark.parametrize("backend", COMPILE_BACKENDS)
+def test_se3_exp_compiles_fullgraph(backend):
+    if not hasattr(torch, "compile"):
+        pytest.skip("torch.compile is not available in this torch build")
+    from torch import _dynamo
+
+    _dynamo.reset()
+    xi = torch.randn(8, 6, generator=torch.Generator().manual_seed(0))
+    xi[0] = 0.0  # identity and a tiny angle take the series branches
+    xi[1, 3:] = 1e-6
+    xi.requires_grad_()
+    try:
+        fn = torch.compile(se3.se3_exp, fullgraph=True, backend=backend)
+        got = fn(xi)
+    except Exception as err:  # pragma: no cover - platform without a working compiler
+        if isinstance(err, _dynamo.exc.Unsupported) or "graph break" in str(err).lower():
+            raise
+        pytest.skip(f"torch.compile unavailable on this platform: {type(err).__name__}: {err}")
+    want = se3.se3_exp(xi)
+    torch.testing.assert_close(got, want, atol=1e-6, rtol=1e-6)
+    w = torch.arange(16.0).reshape(4, 4)
+    (g_got,) = torch.autograd.grad((got * w).sum(), xi)
+    (g_want,) = torch.autograd.grad((want * w).sum(), xi)
+    torch.testing.assert_close(g_got, g_want, atol=1e-5, rtol=1e-5)
+
+
+def test_se3_bad_inputs():
+    with pytest.raises(ValueError, match=r"xi: expected shape \(\.\.\., 6\), got \(2, 3\)"):
+        se3.se3_exp(torch.zeros(2, 3))
+    with pytest.raises(TypeError, match="xi"):
+        se3.se3_exp(torch.zeros(6, dtype=torch.int32))
+    with pytest.raises(ValueError, match=r"T: expected shape \(\.\.\., 4, 4\), got \(3, 4\)"):
+        se3.se3_log(torch.zeros(3, 4))
+    with pytest.raises(ValueError, match=r"T: expected shape \(\.\.\., 4, 4\)"):
+        se3.se3_inverse(torch.zeros(4, 3))
+    with pytest.raises(ValueError, match=r"T_ab: expected shape"):
+        se3.transform_points(torch.zeros(3, 3), torch.zeros(5, 3))
+    with pytest.raises(ValueError, match=r"X_b: expected shape \(\.\.\., any, 3\), got \(5, 2\)"):
+        se3.transform_points(torch.eye(4), torch.zeros(5, 2))
+    with pytest.raises(ValueError, match="X_b: expected leading dims broadcastable"):
+        se3.transform_points(torch.eye(4).expand(2, 4, 4), torch.zeros(3, 5, 3))
+    with pytest.raises(TypeError, match="X_b"):
+        se3.transform_points(torch.eye(4), torch.zeros(5, 3, dtype=torch.float64))
+    with pytest.raises(ValueError, match=r"angles: expected shape \(\.\.\., 3\)"):
+        se3.euler_to_matrix(torch.zeros(2))
+    with pytest.raises(ValueError, match=r"vec: expected shape \(\.\.\., 6\)"):
+        se3.pose_vec_to_matrix(torch.zeros(3))
+    with pytest.raises(ValueError, match="rotation: expected one of 'axis_angle', 'euler'"):
+        se3.pose_vec_to_matrix(torch.zeros(6), rotation="quaternion")
+    with pytest.raises(ValueError, match="rotation"):
+        se3.matrix_to_pose_vec(torch.eye(4), rotation="xyz")
+    with pytest.raises(ValueError, match=r"T_12: expected shape"):
+        se3.triplet_pose(torch.eye(3), torch.eye(4))
+    with pytest.raises(ValueError, match="T_32: expected leading dims broadcastable"):
+        se3.triplet_pose(torch.eye(4).expand(2, 4, 4), torch.eye(4).expand(3, 4, 4))
+    with pytest.raises(TypeError, match="T_32"):
+        se3.triplet_pose(torch.eye(4), torch.eye(4, dtype=torch.float64))

@@ -72,7 +72,8 @@ def _V1(w: np.ndarray) -> np.ndarray:
         b = 0.5 - theta**2 / 24 + theta**4 / 720
         c = 1.0 / 6 - theta**2 / 120 + theta**4 / 5040
     else:
-        b = (1 - np.cos(theta)) / theta**2
+        # 1 - cos = 2 sin^2(theta/2) avoids the cancellation (the reference must beat float64 eps).
+        b = 2 * np.sin(theta / 2) ** 2 / theta**2
         c = (theta - np.sin(theta)) / theta**3
     return np.eye(3) + b * K + c * K @ K
 
