@@ -114,8 +114,8 @@ def write_kitti(path: PathLike, poses: Any) -> None:
         >>> import os, tempfile, numpy as np
         >>> path = os.path.join(tempfile.mkdtemp(), "poses.txt")
         >>> write_kitti(path, np.tile(np.eye(4), (2, 1, 1)))
-        >>> open(path).readline().split()[:4]
-        ['1.0', '0.0', '0.0', '0.0']
+        >>> print(open(path).readline().strip())
+        1.0 0.0 0.0 0.0 0.0 1.0 0.0 0.0 0.0 0.0 1.0 0.0
     """
     p = _poses_array(poses)
     with open(path, "w", encoding="utf-8") as f:
@@ -211,8 +211,8 @@ def write_tum(path: PathLike, timestamps: Any, poses: Any) -> None:
         >>> import os, tempfile, numpy as np
         >>> path = os.path.join(tempfile.mkdtemp(), "traj.tum")
         >>> write_tum(path, [0.0], np.eye(4)[None])
-        >>> open(path).read().split()
-        ['0.0', '0.0', '0.0', '0.0', '0.0', '0.0', '0.0', '1.0']
+        >>> print(open(path).read().strip())
+        0.0 0.0 0.0 0.0 0.0 0.0 0.0 1.0
     """
     p = _poses_array(poses)
     if isinstance(timestamps, torch.Tensor):
