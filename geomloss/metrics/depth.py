@@ -105,13 +105,11 @@ def depth_errors(gt: Any, pred: Any) -> dict[str, float]:
         >>> round(e["abs_rel"], 4), round(e["a1"], 4), e["a2"]
         (0.0833, 0.6667, 1.0)
     """
-    g = _to_float64(gt, "gt").reshape(-1)
+    g = _to_float64(gt, "gt")
     p = _to_float64(pred, "pred")
-    if p.numel() != g.numel() or (isinstance(pred, torch.Tensor | np.ndarray)
-                                  and tuple(np.shape(pred)) != tuple(np.shape(gt))):
-        raise ValueError(f"pred: expected the shape of gt {tuple(np.shape(gt))}, "
-                         f"got {tuple(np.shape(pred))}")
-    p = p.reshape(-1).to(g.device)
+    if p.shape != g.shape:
+        raise ValueError(f"pred: expected the shape of gt {tuple(g.shape)}, got {tuple(p.shape)}")
+    g, p = g.reshape(-1), p.reshape(-1).to(g.device)
     if g.numel() == 0:
         raise ValueError("gt: expected at least one pixel, got 0")
     for t, name in ((g, "gt"), (p, "pred")):
