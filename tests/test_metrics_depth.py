@@ -289,3 +289,10 @@ def test_evaluate_make3d_bad_input() -> None:
         D.evaluate_make3d([np.ones((10, 305))], [np.ones((10, 305))])
     with pytest.raises(ValueError, match="gt_rows"):
         D.evaluate_make3d([np.ones((55, 305))], [np.ones((55, 305))], gt_rows=0)
+
+
+def test_non_numeric_inputs_raise_type_error_naming_the_argument() -> None:
+    with pytest.raises(TypeError, match="gt"):
+        D.depth_errors("abc", np.ones(3))
+    with pytest.raises(TypeError, match="pred"):
+        D.depth_errors(np.ones(2), torch.ones(2, dtype=torch.complex64))

@@ -370,3 +370,19 @@ def test_chain_snippets_bad_input() -> None:
         T.chain_snippets(np.zeros((0, 4, 4)), np.zeros((0, 4, 4)))
     with pytest.raises(ValueError, match="T_32"):
         T.chain_snippets(I3, np.tile(np.eye(3), (3, 1, 1)))
+
+
+def test_non_numeric_inputs_raise_type_error_naming_the_argument() -> None:
+    with pytest.raises(TypeError, match="x"):
+        T.umeyama_alignment(torch.ones(4, 3, dtype=torch.bool), np.ones((4, 3)))
+    with pytest.raises(TypeError, match="T_12"):
+        T.chain_snippets("poses", np.eye(4)[None])
+
+
+@given(seed=seeds)
+def test_snippet_rmse_se3_of_rigid_copy_is_zero(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    gt = rng.standard_normal((2, 6, 3))
+    R = ref.random_rotation_ref(rng)
+    out = T.snippet_rmse(gt, gt @ R.T + rng.standard_normal(3), align="se3")
+    np.testing.assert_allclose(out, 0.0, atol=1e-9)

@@ -231,6 +231,14 @@ class Alignment:
         rotation: ``(3, 3)`` NumPy float64 rotation matrix (det +1).
         translation: ``(3,)`` NumPy float64 translation.
         scale: the scale factor (1.0 for an SE(3) fit).
+
+    Example:
+        >>> import numpy as np
+        >>> a = Alignment(np.eye(3), np.array([1.0, 0.0, 0.0]), 2.0)
+        >>> a.apply([[1.0, 1.0, 1.0]])
+        array([[3., 2., 2.]])
+        >>> a.matrix[0]
+        array([2., 0., 0., 1.])
     """
 
     rotation: np.ndarray
