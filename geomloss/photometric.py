@@ -58,8 +58,8 @@ def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Te
     ``clamp((1 − SSIM)/2, 0, 1)`` is applied inside :func:`photometric_error`. The paper prints
     ``μx²μy²`` and ``σx + σy`` in the denominator: with those SSIM(x, x) ≠ 1, so they are typos.
 
-    The five moments are computed by a single ``avg_pool2d`` call on the stacked channels
-    ``[x, y, x², y², xy]``.
+    The five local means are computed by a single depthwise box convolution (equal to
+    ``avg_pool2d(·, 3, 1)``, faster) on the stacked channels ``[x, y, x², y², xy]``.
 
     Args:
         x: image ``(B, C, H, W)``, values in ``[0, 1]``.
@@ -93,7 +93,12 @@ def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Te
         # Pad the two images once; squares and products of reflected pixels are the reflected
         # squares and products, so the moments need no second padding.
         xy = F.pad(xy, (1, 1, 1, 1), mode="reflect")
-    stats = F.avg_pool2d(torch.cat([xy, xy * xy, xy[:, :c] * xy[:, c:]], dim=1), 3, stride=1)
+    moments = torch.cat([xy, xy * xy, xy[:, :c] * xy[:, c:]], dim=1)  # [x, y, x², y², xy]
+    # One depthwise 3×3 box convolution computes all five local means. It equals
+    # avg_pool2d(·, 3, 1) but is ~5× faster forward+backward on the CPU (oneDNN depthwise
+    # kernel vs the generic pooling loop) and no slower on GPUs.
+    box = torch.full((5 * c, 1, 3, 3), 1.0 / 9.0, dtype=x.dtype, device=x.device)
+    stats = F.conv2d(moments, box, groups=5 * c)
     mu_x, mu_y, e_xx, e_yy, e_xy = stats.split(c, dim=1)
     mu_xx, mu_yy, mu_xy = mu_x * mu_x, mu_y * mu_y, mu_x * mu_y
     # The denominator is ≥ c1·(c2 − rounding) > 0 for images in [0, 1]: E[x²] − μ² can only go
