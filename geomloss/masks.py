@@ -1,4 +1,4 @@
-"""The paper's composite pixel-selection mask (DESIGN §4.7; paper §3.5, used in the final stage).
+"""The paper's composite pixel-selection mask (DESIGN §4.7; final refinement stage).
 
 Per image: drop the pixels whose photometric error is above the ``σ_e``-th percentile, keep the
 pixels whose image-gradient magnitude is in the top ``100 − σ_g`` per cent, and multiply with the
@@ -122,7 +122,7 @@ def error_percentile_mask(
     ``k = max(1, ⌈percentile·n/100⌉)`` (nearest rank), so with distinct values exactly ``k``
     pixels survive (90 → the highest 10 % are dropped); ties at the threshold are kept. The
     threshold is computed without gradient. This is the ``σ_e`` half of the composite mask
-    (paper §3.5, DESIGN §4.7).
+    (DESIGN §4.7).
 
     Args:
         error: per-pixel error ``(B, 1, H, W)``, e.g. from
@@ -156,7 +156,7 @@ def gradient_percentile_mask(
     threshold of image ``b`` is the ``k``-th *largest* magnitude among its ``n`` valid pixels,
     ``k = max(1, ⌈(100 − percentile)·n/100⌉)``, and pixels ``≥`` it are kept (90 → about 10 %
     kept; ties kept, so a constant image keeps every pixel). Computed without gradient. This is
-    the ``σ_g`` half of the composite mask (paper §3.5, DESIGN §4.7).
+    the ``σ_g`` half of the composite mask (DESIGN §4.7).
 
     Args:
         image: ``(B, C, H, W)``, ``H, W ≥ 2``.
@@ -191,7 +191,7 @@ def composite_mask(
     sigma_e: float = 90.0,
     sigma_g: float = 90.0,
 ) -> torch.Tensor:
-    r"""The paper's composite mask: low error **and** strong gradient **and** valid (§3.5).
+    r"""The paper's composite mask: low error **and** strong gradient **and** valid (DESIGN §4.7).
 
     .. math::
 
