@@ -218,7 +218,7 @@ def snippet_rmse(gt: Any, pred: Any, align: str = "scale") -> float | np.ndarray
     for i in range(gf.shape[0]):
         a = _umeyama(pf[i], gf[i], align == "sim3")
         e = _apply(a, pf[i]) - gf[i]
-        out[i] = (e * e).sum(-1).mean().sqrt()
+        out[i] = float((e * e).sum(-1).mean().sqrt())
     return _scalar_or_array(out.reshape(batch))
 
 
