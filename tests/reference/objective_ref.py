@@ -1,0 +1,88 @@
+"""Plain NumPy reference of the total objective (Eq. 10), assembled from the per-term references.
+
+Each term is recomputed with the independent NumPy references of its module (per-pixel warps,
+loop-based SSIM, per-match epipolar geometry), then reduced exactly as the objective's docstring
+states: masked means over the whole batch, the mean of the two source pairs, the multi-view term
+summed over its two directions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tests.reference import consistency_ref as cr
+from tests.reference import epipolar_ref as er
+from tests.reference import masks_ref as mr
+from tests.reference import photometric_ref as pr
+
+WEIGHTS = {
+    "photometric": 0.15,
+    "ssim": 0.85,
+    "smoothness": 0.1,
+    "epipolar": 0.001,
+    "reprojection": 0.001,
+    "depth": 0.1,
+    "multiview": 0.1,
+}
+
+
+def _masked(x: np.ndarray, m: np.ndarray) -> float:
+    m = m.astype(float)
+    return float((x * m).sum() / m.sum()) if m.sum() > 0 else 0.0
+
+
+def objective_ref(
+    images: np.ndarray,
+    depths: np.ndarray,
+    T_12: np.ndarray,
+    T_32: np.ndarray,
+    K: np.ndarray,
+    matches: np.ndarray | None,
+    valid: np.ndarray | None,
+    terms: set[str],
+    use_mask: bool,
+) -> dict[str, float]:
+    """images (B,3,C,H,W), depths (B,3,1,H,W), T (B,4,4), K (B,3,3), matches (B,2,N,4)."""
+    B = images.shape[0]
+    target, d_t = images[:, 1], depths[:, 1]
+    out = {"photometric": 0.0, "ssim": 0.0, "depth": 0.0}
+    ratios = []
+    for k, (src, T) in enumerate(((0, T_12), (2, T_32))):
+        l1 = np.zeros((B, 1) + target.shape[2:])
+        ds = np.zeros_like(l1)
+        wd = np.zeros_like(l1)
+        valid_px = np.zeros(l1.shape, dtype=bool)
+        for b in range(B):
+            stacked = np.concatenate([images[b, src], depths[b, src]], axis=0)
+            w, v, _ = cr.warp_ref(stacked, d_t[b], T[b], K[b], K[b])
+            C = target.shape[1]
+            l1[b, 0] = cr.photometric_ref(target[b], w[:C], alpha=1.0)
+            ds[b, 0] = cr.photometric_ref(target[b], w[:C], alpha=0.0)
+            wd[b, 0] = w[C]
+            valid_px[b, 0] = v
+        mask = valid_px
+        if use_mask:
+            error = 0.15 * l1 + 0.85 * ds
+            mask = mr.composite_mask_ref(error, target, valid_px)
+        out["photometric"] += _masked(l1, mask) / 2
+        out["ssim"] += _masked(ds, mask) / 2
+        ratio = cr.scale_ratio_ref(d_t, wd, valid_px)
+        ratios.append(ratio)
+        loss, _ = cr.depth_consistency_ref(d_t, wd, mask, scale=ratio)
+        out["depth"] += loss / 2
+    T_31 = np.stack([T_32[b] @ np.linalg.inv(T_12[b]) for b in range(B)])
+    out["multiview"], _ = cr.multiview_ref(
+        images[:, 0], images[:, 2], depths[:, 0], depths[:, 2], T_31, K, ratios[0], ratios[1]
+    )
+    out["smoothness"] = float(pr.smoothness_ref(1.0 / d_t, target))
+    if matches is not None:
+        epi = rep = 0.0
+        for k, T in enumerate((T_12, T_32)):
+            d = er.symmetric_distance_ref(matches[:, k], T, K, K, "pixel")
+            epi += er.masked_mean_ref(d, valid[:, k]) / 2
+            r, keep = er.reprojection_ref(matches[:, k], valid[:, k], d_t, T, K, K)
+            rep += er.masked_mean_ref(r, keep) / 2
+        out["epipolar"], out["reprojection"] = epi, rep
+    out = {k: v for k, v in out.items() if k in terms}
+    out["total"] = sum(WEIGHTS[k] * v for k, v in out.items())
+    return out

@@ -1,0 +1,257 @@
+"""geomloss.objective: the total loss (Eq. 10) against its NumPy reference, switches, scenes."""
+
+from __future__ import annotations
+
+from dataclasses import fields, replace
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from geomloss.objective import ABLATIONS, TERMS, ObjectiveConfig, snippet_losses
+from geomloss.se3 import pose_vec_to_matrix
+from tests.reference import consistency_ref as cr
+from tests.reference.objective_ref import objective_ref
+
+H, W = 10, 14
+
+
+def _inputs(seed: int, B: int = 2, N: int = 6, dtype=torch.float64):
+    """Random images, smooth positive depths, small motions and matches (some padding)."""
+    g = torch.Generator().manual_seed(seed)
+    images = torch.rand(B, 3, 3, H, W, generator=g, dtype=dtype)
+    depths = 4 + 2 * torch.rand(B, 3, 1, H, W, generator=g, dtype=dtype)
+    vec = 0.05 * torch.randn(B, 2, 6, generator=g, dtype=dtype)
+    T = pose_vec_to_matrix(vec)
+    K = torch.tensor(cr.intrinsics(H, W), dtype=dtype).expand(B, 3, 3).contiguous()
+    lo = torch.tensor([1.0, 1.0, 1.0, 1.0], dtype=dtype)
+    hi = torch.tensor([W - 2.0, H - 2.0, W - 2.0, H - 2.0], dtype=dtype)
+    matches = lo + (hi - lo) * torch.rand(B, 2, N, 4, generator=g, dtype=dtype)
+    valid = torch.rand(B, 2, N, generator=g) > 0.3
+    valid[:, :, 0] = True
+    return images, depths, T[:, 0], T[:, 1], K, matches, valid
+
+
+def _np(*xs):
+    return [x.detach().numpy() for x in xs]
+
+
+@pytest.mark.parametrize("name", ["baseline", "multiview", "mask"])
+@settings(max_examples=3)
+@given(seed=st.integers(0, 2**16))
+def test_matches_numpy_reference(name: str, seed: int) -> None:
+    config = ABLATIONS[name]
+    images, depths, T_12, T_32, K, matches, valid = _inputs(seed)
+    terms = snippet_losses(config, images, depths, T_12, T_32, K, matches, valid)
+    ref = objective_ref(
+        *_np(images, depths, T_12, T_32, K),
+        matches.numpy() if config.uses_matches else None,
+        valid.numpy(),
+        set(config.weights()),
+        config.use_mask,
+    )
+    assert set(terms) == set(ref)
+    for key, value in ref.items():
+        assert terms[key].item() == pytest.approx(value, rel=1e-9, abs=1e-12), key
+
+
+def test_ablation_rows_are_cumulative_and_mask_is_the_paper_default() -> None:
+    names = list(ABLATIONS)
+    assert names == ["baseline", "epipolar", "reprojection", "depth_consistency", "multiview", "mask"]
+    enabled = [set(ABLATIONS[n].weights()) for n in names]
+    assert enabled[0] == {"photometric", "ssim", "smoothness"}
+    for before, after in zip(enabled[:-1], enabled[1:-1], strict=False):
+        assert before < after and len(after - before) == 1
+    assert ABLATIONS["mask"] == ObjectiveConfig()
+    assert ABLATIONS["mask"].use_mask and not ABLATIONS["multiview"].use_mask
+    c = ObjectiveConfig()
+    assert (c.alpha, c.beta, c.gamma_epipolar, c.gamma_reprojection, c.mu_depth, c.mu_multiview) == (
+        0.15, 0.1, 0.001, 0.001, 0.1, 0.1,
+    )
+
+
+SWITCHES = {
+    "use_epipolar": "epipolar",
+    "use_reprojection": "reprojection",
+    "use_depth_consistency": "depth",
+    "use_multiview": "multiview",
+}
+
+
+@pytest.mark.parametrize("switch", list(SWITCHES))
+def test_each_switch_turns_exactly_its_term_on_or_off(switch: str) -> None:
+    inputs = _inputs(3)
+    full = ObjectiveConfig(use_mask=False)
+    on = snippet_losses(full, *inputs)
+    off = snippet_losses(replace(full, **{switch: False}), *inputs)
+    assert set(on) - set(off) == {SWITCHES[switch]}
+    for key in off:
+        if key != "total":
+            assert torch.equal(on[key], off[key]), key
+    for terms, config in ((on, full), (off, replace(full, **{switch: False}))):
+        weights = config.weights()
+        expected = sum(weights[k] * terms[k] for k in weights)
+        torch.testing.assert_close(terms["total"], expected, rtol=0, atol=0)
+
+
+def test_mask_switch_changes_only_masked_terms() -> None:
+    inputs = _inputs(4)
+    a = snippet_losses(ObjectiveConfig(use_mask=False), *inputs)
+    b = snippet_losses(ObjectiveConfig(use_mask=True), *inputs)
+    for key in ("epipolar", "reprojection", "smoothness", "multiview"):
+        assert torch.equal(a[key], b[key]), key
+    for key in ("photometric", "ssim", "depth"):
+        assert not torch.equal(a[key], b[key]), key
+
+
+def test_weights_scale_their_terms() -> None:
+    inputs = _inputs(5)
+    config = ObjectiveConfig(use_mask=False)
+    base = snippet_losses(config, *inputs)
+    for f in ("beta", "gamma_epipolar", "gamma_reprojection", "mu_depth", "mu_multiview"):
+        doubled = snippet_losses(replace(config, **{f: 2 * getattr(config, f)}), *inputs)
+        term = {"beta": "smoothness", "gamma_epipolar": "epipolar",
+                "gamma_reprojection": "reprojection", "mu_depth": "depth",
+                "mu_multiview": "multiview"}[f]
+        torch.testing.assert_close(
+            doubled["total"] - base["total"], getattr(config, f) * base[term]
+        )
+
+
+def _rigid_scene(dtype=torch.float64, H: int = 24, W: int = 32):
+    """Frames 1 and 3 translated sideways from the target 2 (depths are preserved exactly by a
+    sideways translation, so even the mean-aligned depth term of Eq. 8 vanishes)."""
+    K = cr.intrinsics(H, W)
+    T_w = {1: cr.pose([0, 0, 0], [0.25, 0.0, 0.0]), 2: np.eye(4), 3: cr.pose([0, 0, 0], [-0.25, 0, 0])}
+    imgs, deps = [], []
+    for f in (1, 2, 3):
+        img, dep = cr.render(T_w[f], K, H, W)
+        imgs.append(img)
+        deps.append(dep)
+    rng = np.random.default_rng(0)
+    matches = np.stack([cr.scene_matches(T_w[2], T_w[s], K, H, W, 12, rng) for s in (1, 3)])
+    t = lambda a: torch.tensor(np.asarray(a), dtype=dtype)  # noqa: E731
+    images = t(np.stack(imgs))[None]
+    depths = t(np.stack(deps))[None]
+    T_12, T_32 = t(T_w[1])[None], t(T_w[3])[None]
+    valid = torch.ones(1, 2, 12, dtype=torch.bool)
+    return images, depths, T_12, T_32, t(K)[None], t(matches)[None], valid
+
+
+def test_rigid_scene_geometric_terms_vanish_and_grow_with_pose_error() -> None:
+    images, depths, T_12, T_32, K, matches, valid = _rigid_scene()
+    config = ObjectiveConfig(use_mask=False)
+    true = snippet_losses(config, images, depths, T_12, T_32, K, matches, valid)
+    assert true["epipolar"] < 1e-9
+    # The plane's depth is not bilinear in the pixel coordinates, so sampling it at non-integer
+    # matches and warped pixels leaves a residual far below a pixel / a millimetre.
+    assert true["reprojection"] < 1e-3 and true["depth"] < 1e-3
+    bad_12 = T_12.clone()
+    bad_12[0, :3, 3] += torch.tensor([0.0, 0.08, 0.1], dtype=T_12.dtype)
+    bad = snippet_losses(config, images, depths, bad_12, T_32, K, matches, valid)
+    for key in ("epipolar", "reprojection", "depth", "photometric"):
+        assert bad[key] > 10 * true[key] + 1e-6, key
+    # The multi-view term is small but not zero under the truth: bilinear resampling of the
+    # rendered texture and the border pixels leave a residual; it must still grow clearly.
+    assert true["multiview"] < 0.5 * bad["multiview"]
+
+
+@pytest.mark.parametrize(
+    "case", ["zero_translation", "no_valid_match", "constant_depth", "behind_camera"]
+)
+def test_degenerate_inputs_give_finite_values_and_gradients(case: str) -> None:
+    images, depths, T_12, T_32, K, matches, valid = _inputs(6, dtype=torch.float32)
+    if case == "zero_translation":
+        T_12, T_32 = torch.eye(4).expand(2, 4, 4), torch.eye(4).expand(2, 4, 4)
+    elif case == "no_valid_match":
+        valid = torch.zeros_like(valid)
+    elif case == "constant_depth":
+        depths = torch.full_like(depths, 3.0)
+    else:
+        T_12 = T_12.clone()
+        T_12[:, 2, 3] = -100.0  # every target point lands far behind the source camera
+    depths = depths.clone().requires_grad_()
+    T_12 = T_12.clone().requires_grad_()
+    terms = snippet_losses(ObjectiveConfig(), images, depths, T_12, T_32, K, matches, valid)
+    for key, value in terms.items():
+        assert torch.isfinite(value), key
+    terms["total"].backward()
+    assert torch.isfinite(depths.grad).all() and torch.isfinite(T_12.grad).all()
+
+
+@pytest.mark.parametrize("name", ["baseline", "multiview", "mask"])
+def test_gradcheck_total(name: str) -> None:
+    images, depths, T_12, T_32, K, matches, valid = _inputs(7, B=1, N=4)
+    images = images[..., :8, :9].contiguous()
+    depths = depths[..., :8, :9].contiguous().requires_grad_()
+    vec = (0.05 * torch.randn(2, 6, dtype=torch.float64, generator=torch.Generator().manual_seed(1)))
+    vec.requires_grad_()
+    m = matches.clamp(max=6.0)
+
+    def total(d: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        T = pose_vec_to_matrix(v)
+        return snippet_losses(ABLATIONS[name], images, d, T[None, 0], T[None, 1], K[:1], m, valid)[
+            "total"
+        ]
+
+    # fast_mode checks random projections of the Jacobian (the full check of the 3-view
+    # objective costs ~20 s per configuration for no extra coverage of the code paths).
+    assert torch.autograd.gradcheck(total, (depths, vec), eps=1e-6, atol=1e-6, fast_mode=True)
+
+
+def test_float32_gradients_finite_and_match_float64() -> None:
+    inputs64 = list(_inputs(8))
+    d64 = inputs64[1].clone().requires_grad_()
+    snippet_losses(ObjectiveConfig(use_mask=False), inputs64[0], d64, *inputs64[2:])["total"].backward()
+    inputs32 = [x.float() if x.is_floating_point() else x for x in _inputs(8)]
+    d32 = inputs32[1].clone().requires_grad_()
+    snippet_losses(ObjectiveConfig(use_mask=False), inputs32[0], d32, *inputs32[2:])["total"].backward()
+    assert torch.isfinite(d32.grad).all()
+    torch.testing.assert_close(d32.grad.double(), d64.grad, atol=1e-5, rtol=1e-3)
+
+
+def test_multiple_scales_average_and_accept_coarse_depths() -> None:
+    images, depths, T_12, T_32, K, matches, valid = _inputs(9)
+    coarse = torch.nn.functional.avg_pool2d(depths.flatten(0, 1), 2).view(2, 3, 1, H // 2, W // 2)
+    one = snippet_losses(ObjectiveConfig(num_scales=1), images, [depths, coarse], T_12, T_32, K,
+                         matches, valid)
+    two = snippet_losses(ObjectiveConfig(num_scales=2), images, [depths, coarse], T_12, T_32, K,
+                         matches, valid)
+    assert torch.equal(one["epipolar"], two["epipolar"])  # pose-only term: one value
+    assert not torch.equal(one["photometric"], two["photometric"])
+    with pytest.raises(ValueError, match="depths: expected at least num_scales=2"):
+        snippet_losses(ObjectiveConfig(num_scales=2), images, depths, T_12, T_32, K, matches, valid)
+
+
+def test_bad_inputs_name_the_argument() -> None:
+    images, depths, T_12, T_32, K, matches, valid = _inputs(10)
+    config = ObjectiveConfig()
+    with pytest.raises(TypeError, match="config"):
+        snippet_losses({"alpha": 0.15}, images, depths, T_12, T_32, K, matches, valid)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="images: expected shape"):
+        snippet_losses(config, images[:, :2], depths, T_12, T_32, K, matches, valid)
+    with pytest.raises(ValueError, match="depths: expected shape"):
+        snippet_losses(config, images, depths[..., :5], T_12, T_32, K, matches, valid)
+    with pytest.raises(ValueError, match="T_32: expected shape"):
+        snippet_losses(config, images, depths, T_12, T_32[:, :3], K, matches, valid)
+    with pytest.raises(ValueError, match="matches: required"):
+        snippet_losses(config, images, depths, T_12, T_32, K)
+    with pytest.raises(TypeError, match="valid: expected dtype torch.bool"):
+        snippet_losses(config, images, depths, T_12, T_32, K, matches, valid.float())
+    with pytest.raises(TypeError, match="K: expected dtype"):
+        snippet_losses(config, images, depths, T_12, T_32, K.float(), matches, valid)
+    with pytest.raises(ValueError, match="alpha: expected a value in"):
+        ObjectiveConfig(alpha=1.5)
+    with pytest.raises(ValueError, match="epipolar_units"):
+        ObjectiveConfig(epipolar_units="metres")
+    with pytest.raises(ValueError, match="num_scales"):
+        ObjectiveConfig(num_scales=0)
+
+
+def test_config_fields_are_documented() -> None:
+    doc = ObjectiveConfig.__doc__ or ""
+    for f in fields(ObjectiveConfig):
+        assert f"{f.name}:" in doc, f.name
+    assert set(TERMS) >= set(ObjectiveConfig().weights())
