@@ -11,8 +11,9 @@ Each item is a dict::
     "flipped"  bool                             whether the flip augmentation was applied
     "poses"    (3, 4, 4) float32                only if the dump has poses.txt: camera-to-world
                                                 of (previous, target, next)
-    "depth_gt" (1, H0, W0) float32              only if <seq>/depth/<target>.npy exists (GT depth
-                                                of the target at its own resolution, 0 = no GT)
+    "depth_gt" (1, H0, W0) float32              only if <seq>/gt/<target>.npz exists: GT depth
+                                                of the target at its own resolution, 0 = no GT
+    "moving_gt" (1, H0, W0) bool                likewise, if the file has a moving-object mask
 
 Augmentation (training): colour jitter (brightness, contrast, saturation, hue; monodepth2's
 ranges, probability 0.5) with the same factors for the three frames, so the photometric loss
@@ -72,8 +73,9 @@ def flip_snippet(item: dict) -> dict:
     if "poses" in item:
         S = torch.as_tensor(_MIRROR, dtype=item["poses"].dtype)
         out["poses"] = S @ item["poses"] @ S
-    if "depth_gt" in item:
-        out["depth_gt"] = item["depth_gt"].flip(-1)
+    for k in ("depth_gt", "moving_gt"):
+        if k in item:
+            out[k] = item[k].flip(-1)
     out["flipped"] = not bool(item.get("flipped", False))
     return out
 
@@ -198,9 +200,12 @@ class SnippetDataset(Dataset):
         if poses is not None and all(f in poses for f in frames):
             T = np.stack([poses[f] for f in frames]).astype(np.float32)
             item["poses"] = torch.from_numpy(T)
-        gt = d / "depth" / f"{frames[1]}.npy"
+        gt = d / "gt" / f"{frames[1]}.npz"
         if gt.is_file():
-            item["depth_gt"] = torch.from_numpy(np.load(gt).astype(np.float32))[None]
+            with np.load(gt) as g:
+                item["depth_gt"] = torch.from_numpy(g["depth"].astype(np.float32))[None]
+                if "moving" in g:
+                    item["moving_gt"] = torch.from_numpy(g["moving"].astype(bool))[None]
         return item
 
     def _color(self, images: torch.Tensor, g: torch.Generator) -> torch.Tensor:

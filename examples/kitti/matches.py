@@ -39,6 +39,7 @@ __all__ = [
     "ratio_match",
     "ransac_filter",
     "snippet_matches",
+    "match_errors",
 ]
 
 _METHODS = {
@@ -382,3 +383,77 @@ def snippet_matches(
                 }
             )
     return SnippetMatches(matches, valid, stages, (len(f1.xy), len(f2.xy), len(f3.xy)))
+
+
+def match_errors(
+    rows: np.ndarray,
+    T_st: np.ndarray,
+    K: np.ndarray,
+    size: tuple[int, int],
+    depth: np.ndarray | None = None,
+    moving: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
+    """Judge matches against ground truth (for tests and reports, never in training).
+
+    The symmetric epipolar distance under the true pose (pixels, the sum of both point-to-line
+    distances, :func:`geomloss.epipolar.symmetric_epipolar_distance` with ``units="pixel"``) and,
+    with a GT depth of the target, the re-projection error ``|pi(K (R D(p_t) K^-1 p_t + t)) -
+    p_s|``. The depth map may have another resolution than the matches (e.g. the full-resolution
+    render): a match pixel ``x`` looks up the nearest GT pixel at ``(x + 0.5) W0 / W - 0.5``
+    (nearest, not bilinear: interpolating across an occlusion edge invents depths).
+
+    Args:
+        rows: ``(M, 4)`` matches ``(x_t, y_t, x_s, y_s)`` at resolution ``size``.
+        T_st: ``(4, 4)`` true target-to-source pose.
+        K: ``(3, 3)`` intrinsics at resolution ``size`` (same for both views).
+        size: ``(H, W)`` of the images the matches live in.
+        depth: ``(H0, W0)`` GT camera-z depth of the target, ``<= 0`` where unknown (sky).
+        moving: ``(H0, W0)`` bool, target pixels on independently moving objects.
+
+    Returns:
+        ``"epipolar"`` (M,), and with ``depth`` ``"reprojection"`` (M,, ``inf`` without depth
+        or behind the source camera) and ``"has_depth"`` (M,) bool; with ``moving``,
+        ``"moving"`` (M,) bool.
+
+    Example:
+        >>> K = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
+        >>> T = np.eye(4); T[0, 3] = 0.5
+        >>> rows = np.array([[50.0, 40.0, 55.0, 40.0]])   # depth 10 m, 0.5 m baseline: 5 px
+        >>> e = match_errors(rows, T, K, (80, 100), depth=np.full((80, 100), 10.0))
+        >>> e["epipolar"].round(6).tolist(), e["reprojection"].round(6).tolist()
+        ([0.0], [0.0])
+    """
+    import torch
+
+    from geomloss.epipolar import symmetric_epipolar_distance
+
+    rows = np.asarray(rows, np.float64).reshape(-1, 4)
+    T = torch.as_tensor(np.asarray(T_st, np.float64))[None]
+    Kt = torch.as_tensor(np.asarray(K, np.float64))
+    out = {
+        "epipolar": symmetric_epipolar_distance(
+            torch.as_tensor(rows)[None], T, Kt, units="pixel"
+        )[0].numpy()
+    }
+    H, W = size
+
+    def lookup(grid: np.ndarray) -> np.ndarray:
+        h0, w0 = grid.shape[:2]
+        x0 = np.clip(np.rint((rows[:, 0] + 0.5) * w0 / W - 0.5).astype(np.int64), 0, w0 - 1)
+        y0 = np.clip(np.rint((rows[:, 1] + 0.5) * h0 / H - 0.5).astype(np.int64), 0, h0 - 1)
+        return grid[y0, x0]
+
+    if depth is not None:
+        z = lookup(np.asarray(depth, np.float64))
+        has = z > 0
+        ray = np.c_[rows[:, :2], np.ones(len(rows))] @ np.linalg.inv(K).T
+        X = ray * np.where(has, z, 1.0)[:, None] @ np.asarray(T_st)[:3, :3].T + T_st[:3, 3]
+        uvw = X @ np.asarray(K).T
+        front = uvw[:, 2] > 1e-6
+        uv = uvw[:, :2] / np.where(front, uvw[:, 2], 1.0)[:, None]
+        err = np.linalg.norm(uv - rows[:, 2:], axis=1)
+        out["reprojection"] = np.where(has & front, err, np.inf)
+        out["has_depth"] = has
+    if moving is not None:
+        out["moving"] = lookup(np.asarray(moving, bool))
+    return out

@@ -18,8 +18,11 @@ matches (:mod:`examples.kitti.matches`). The dump layout (also in docs/kitti_pre
         <frame>.png                  resized frame (original file stem: 10 digits raw, 6 odometry)
         matches/<target>.npz         matches (2,N,4) float32, valid (2,N) bool, num_keypoints (3,),
                                      stage_counts (2,4) int, flow (2,) float32
-        poses.txt                    (odometry, if poses/XX.txt exists) "<frame> <12 numbers>",
-                                     camera-to-world, row-major 3x4
+        poses.txt                    (odometry with poses/XX.txt, or --synthetic-gt)
+                                     "<frame> <12 numbers>": camera-to-world, row-major 3x4
+        gt/<target>.npz              (--synthetic-gt, camera 02) depth (H0,W0) float32 camera-z,
+                                     0 = none; moving (H0,W0) bool; original resolution
+      report.json                    (--report) per-stage match statistics against the GT
 
 ``matches[0]`` pairs the target with the previous frame, ``matches[1]`` with the next frame, rows
 ``(x_t, y_t, x_s, y_s)`` in training-resolution pixels (centres at integers). A re-run skips every
@@ -41,8 +44,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import torch
 
-from examples.kitti.matches import Features, MatchConfig, detect, snippet_matches
+from examples.kitti.matches import Features, MatchConfig, detect, match_errors, snippet_matches
+from geomloss.pinhole import scale_intrinsics
 
 __all__ = [
     "EIGEN_TEST_DRIVES",
@@ -51,6 +56,8 @@ __all__ = [
     "odometry_snippets",
     "scale_intrinsics_np",
     "prepare",
+    "match_report",
+    "copy_synthetic_gt",
     "main",
 ]
 
@@ -108,26 +115,15 @@ def scale_intrinsics_np(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
 
     A resize maps the continuous coordinate ``x + 0.5`` (pixel edges at integers) to
     ``sx (x + 0.5)``, so ``x' = sx (x + 0.5) - 0.5``: ``f' = s f`` and ``c' = s (c + 0.5) - 0.5``.
-    Delegates to :func:`geomloss.pinhole.scale_intrinsics` when the library provides it.
+    This is :func:`geomloss.pinhole.scale_intrinsics` on a NumPy array.
 
     Example:
         >>> K = np.array([[700.0, 0, 620.5], [0, 700.0, 187.0], [0, 0, 1]])
         >>> scale_intrinsics_np(K, 0.5, 0.5)[0].round(3).tolist()
         [350.0, 0.0, 310.0]
     """
-    try:
-        import torch
-
-        from geomloss.pinhole import scale_intrinsics
-    except ImportError:  # the library's function has not landed yet
-        out = np.array(K, dtype=np.float64, copy=True)
-        out[0, 0] *= sx
-        out[0, 1] *= sx
-        out[0, 2] = sx * (out[0, 2] + 0.5) - 0.5
-        out[1, 1] *= sy
-        out[1, 2] = sy * (out[1, 2] + 0.5) - 0.5
-        return out
-    return scale_intrinsics(torch.as_tensor(np.asarray(K, np.float64)), sx, sy).numpy()
+    K64 = torch.as_tensor(np.asarray(K, np.float64))
+    return scale_intrinsics(K64, float(sx), float(sy)).numpy()
 
 
 def _read_key_values(path: Path) -> dict[str, np.ndarray]:
@@ -298,8 +294,11 @@ def _cached_features(path: str, img: np.ndarray, config: MatchConfig) -> Feature
     return _FEATURES[key]
 
 
-def _match_job(job: tuple[str, tuple[str, str, str], dict]) -> tuple[str, bool, list[int]]:
-    seq_dir, frames, cfg = job
+STAGES = ("ratio", "ransac", "confirmed", "selected")
+
+
+def _match_job(job: tuple[str, tuple[str, str, str], dict, bool]) -> tuple[str, bool, list[int]]:
+    seq_dir, frames, cfg, keep_stages = job
     out = Path(seq_dir) / "matches" / f"{frames[1]}.npz"
     if out.exists():
         return str(out), False, []
@@ -313,13 +312,15 @@ def _match_job(job: tuple[str, tuple[str, str, str], dict]) -> tuple[str, bool, 
         imgs.append(img)
         feats.append(_cached_features(path, img, config))
     res = snippet_matches(*feats, config, diagnostics=True, shape=imgs[0].shape)
-    counts = np.array([[len(st[k]) for k in ("ratio", "ransac", "confirmed", "selected")]
-                       for st in res.stages], np.int64)
+    counts = np.array([[len(st[k]) for k in STAGES] for st in res.stages], np.int64)
+    extra = {}
+    if keep_stages:  # every stage's rows, for match_report (a few kB per snippet)
+        extra = {f"{k}_{p}": st[k] for p, st in enumerate(res.stages) for k in STAGES}
     flow = np.array([_mean_flow(imgs[1], imgs[0]), _mean_flow(imgs[1], imgs[2])], np.float32)
     tmp = out.with_name(out.stem + ".tmp.npz")
     np.savez_compressed(tmp, matches=res.matches, valid=res.valid,
                         num_keypoints=np.array(res.num_keypoints, np.int64),
-                        stage_counts=counts, flow=flow)
+                        stage_counts=counts, flow=flow, **extra)
     os.replace(tmp, out)
     return str(out), True, counts[:, 3].tolist()
 
@@ -362,6 +363,7 @@ def prepare(
     workers: int = 1,
     static_threshold: float = 0.0,
     odometry_root: str | os.PathLike | None = None,
+    diagnostics: bool = False,
     quiet: bool = False,
 ) -> dict:
     """Write the dump for ``snippets`` under ``out`` (layout in the module docstring).
@@ -377,6 +379,8 @@ def prepare(
             ``0`` keeps every snippet. The flow is stored in every match file, so changing the
             threshold needs only a re-run, which recomputes nothing.
         odometry_root: the odometry root, to copy ``poses/XX.txt`` into ``<seq>/poses.txt``.
+        diagnostics: also store every stage's matches (``<stage>_<pair>`` arrays, stages
+            ``ratio``, ``ransac``, ``confirmed``, ``selected``) in the match files.
         quiet: no progress bars.
 
     Returns:
@@ -422,7 +426,7 @@ def prepare(
 
     t0 = time.perf_counter()
     cfg = asdict(config)
-    mjobs = [(str(out / s.seq), s.frames, cfg) for s in snippets]
+    mjobs = [(str(out / s.seq), s.frames, cfg, diagnostics) for s in snippets]
     res = _run(_match_job, mjobs, workers, "matches", quiet)
     matched = sum(r[1] for r in res)
     timings["matches"] = time.perf_counter() - t0
@@ -469,6 +473,140 @@ def prepare(
     return summary
 
 
+def _read_poses(path: Path) -> dict[str, np.ndarray]:
+    """``poses.txt`` of a dump: ``<frame> <12 numbers>`` -> {frame: (4, 4)}."""
+    out = {}
+    for i, ln in enumerate(path.read_text().splitlines(), 1):
+        parts = ln.split()
+        if len(parts) != 13:
+            raise ValueError(f"{path}:{i}: expected '<frame> <12 numbers>', got {ln!r}")
+        T = np.eye(4)
+        T[:3] = np.array(parts[1:], np.float64).reshape(3, 4)
+        out[parts[0]] = T
+    return out
+
+
+def match_report(dump: str | os.PathLike, threshold: float = 2.0) -> dict:
+    """Judge the matches of a dump prepared with diagnostics against the GT stored in it.
+
+    Uses ``<seq>/poses.txt`` (true poses) and, where present, ``<seq>/gt/<target>.npz`` (GT
+    depth and moving-object mask of the target; the synthetic generator provides both, see
+    ``--synthetic-gt``). For every stage (ratio test, RANSAC, three-view confirmation, the
+    stored selection): matches per pair (mean, min), the median symmetric epipolar distance under
+    the true relative pose (pixels, both sides summed), the fraction of wrong matches on the
+    static scene (true re-projection error above ``threshold`` pixels, over matches with GT depth
+    off moving objects), the share of matches on moving objects and their count, and the
+    survival of moving-object matches relative to the ratio-test stage.
+
+    Args:
+        dump: the dump directory.
+        threshold: re-projection error (pixels) above which a match counts as wrong.
+
+    Returns:
+        ``{"snippets": n, stage: {...numbers...}, ...}``.
+    """
+    dump = Path(dump)
+    meta = json.loads((dump / "meta.json").read_text())
+    size = (meta["height"], meta["width"])
+    acc: dict[str, dict[str, list]] = {k: {"n": [], "epi": [], "rep": [], "static": [],
+                                           "moving": []} for k in STAGES}
+    lines = [ln.split() for ln in (dump / "snippets.txt").read_text().splitlines() if ln]
+    used = 0
+    poses_cache: dict[str, dict[str, np.ndarray] | None] = {}
+    for seq, *frames in lines:
+        if seq not in poses_cache:
+            pf = dump / seq / "poses.txt"
+            poses_cache[seq] = _read_poses(pf) if pf.is_file() else None
+        T_w = poses_cache[seq]
+        if T_w is None or not all(f in T_w for f in frames):
+            continue
+        K = np.loadtxt(dump / seq / "cam.txt")
+        gt_file = dump / seq / "gt" / f"{frames[1]}.npz"
+        depth = moving = None
+        if gt_file.is_file():
+            with np.load(gt_file) as g:
+                depth, moving = g["depth"], g["moving"]
+        with np.load(dump / seq / "matches" / f"{frames[1]}.npz") as z:
+            if "ratio_0" not in z:
+                raise ValueError(f"{dump / seq}: prepared without --diagnostics, nothing to judge")
+            stages = {k: [z[f"{k}_{p}"] for p in (0, 1)] for k in STAGES}
+        used += 1
+        for k, pair_rows in stages.items():
+            for p, src in enumerate((frames[0], frames[2])):
+                T_st = np.linalg.inv(T_w[src]) @ T_w[frames[1]]
+                e = match_errors(pair_rows[p], T_st, K, size, depth, moving)
+                a = acc[k]
+                a["n"].append(len(pair_rows[p]))
+                a["epi"].append(e["epipolar"])
+                if depth is not None:
+                    a["rep"].append(e["reprojection"])
+                    a["static"].append(e["has_depth"] & ~e["moving"])
+                    a["moving"].append(e["moving"])
+    report: dict = {"snippets": used}
+    n_moving_ratio = None
+    for k in STAGES:
+        a = acc[k]
+        if not a["n"]:
+            continue
+        epi = np.concatenate(a["epi"])
+        r = {"per_pair_mean": float(np.mean(a["n"])), "per_pair_min": int(np.min(a["n"])),
+             "epipolar_median_px": float(np.median(epi)) if len(epi) else float("nan")}
+        if a["rep"]:
+            rep, static, mov = (np.concatenate(a[x]) for x in ("rep", "static", "moving"))
+            r["wrong_static_fraction"] = float(np.mean(rep[static] > threshold))
+            r["moving_fraction"] = float(np.mean(mov)) if len(mov) else 0.0
+            r["moving_count"] = int(mov.sum())
+            if n_moving_ratio is None:
+                n_moving_ratio = max(int(mov.sum()), 1)
+            r["moving_survival"] = float(mov.sum() / n_moving_ratio)
+        report[k] = r
+    return report
+
+
+def copy_synthetic_gt(dump: str | os.PathLike, gt_dir: str | os.PathLike,
+                      snippets: Sequence[Snippet]) -> int:
+    """Copy the synthetic generator's truth for ``snippets`` into the dump; returns files written.
+
+    ``<seq>/poses.txt`` from ``gt/<drive>/trajectory.npz`` (``T_w_cam2`` / ``T_w_cam3``,
+    camera-to-world of the rectified colour camera) and, for camera 02 targets,
+    ``<seq>/gt/<target>.npz`` with ``depth`` (H0, W0) float32 camera-z (0 = sky) and ``moving``
+    (H0, W0) bool at the original resolution. Existing files are kept.
+    """
+    dump, gt_dir = Path(dump), Path(gt_dir)
+    written = 0
+    for seq in sorted({s.seq for s in snippets}):
+        drive, cam = seq[:-3], int(seq[-2:])
+        traj = gt_dir / drive / "trajectory.npz"
+        if not traj.is_file():
+            raise FileNotFoundError(f"synthetic trajectory {traj} does not exist")
+        pf = dump / seq / "poses.txt"
+        if not pf.exists():
+            with np.load(traj) as z:
+                T_w = z[f"T_w_cam{cam}"]
+            pf.parent.mkdir(parents=True, exist_ok=True)
+            tmp = pf.with_suffix(".tmp")
+            with open(tmp, "w") as fh:
+                for i, T in enumerate(T_w):
+                    fh.write(f"{i:010d} " + " ".join(f"{v:.12e}" for v in T[:3].ravel()) + "\n")
+            os.replace(tmp, pf)
+            written += 1
+    for s in snippets:
+        if s.seq[-2:] != "02":
+            continue
+        dst = dump / s.seq / "gt" / f"{s.frames[1]}.npz"
+        src = gt_dir / s.seq[:-3] / f"{s.frames[1]}.npz"
+        if dst.exists() or not src.is_file():
+            continue
+        dst.parent.mkdir(exist_ok=True)
+        with np.load(src) as g:
+            depth, moving = g["depth"].astype(np.float32), g["moving"].astype(bool)
+        tmp = dst.with_name(dst.stem + ".tmp.npz")
+        np.savez_compressed(tmp, depth=depth, moving=moving)
+        os.replace(tmp, dst)
+        written += 1
+    return written
+
+
 def main(argv: Sequence[str] | None = None) -> dict:
     p = argparse.ArgumentParser(prog="python -m examples.kitti.prepare", description=__doc__.split(
         "\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -493,6 +631,14 @@ def main(argv: Sequence[str] | None = None) -> dict:
     p.add_argument("--tol", type=float, default=MatchConfig.tol, help="three-view tolerance (px)")
     p.add_argument("--static-threshold", type=float, default=0.0,
                    help="drop snippets with mean optical flow below this (px); 0 keeps all")
+    p.add_argument("--diagnostics", action="store_true",
+                   help="store every stage's matches in the match files (for --report)")
+    p.add_argument("--synthetic-gt", metavar="GT_DIR",
+                   help="the synthetic generator's gt/ directory: copy poses, GT depth and "
+                        "moving masks into the dump (raw layout)")
+    p.add_argument("--report", action="store_true",
+                   help="judge the matches with the dump's GT and print it (implies "
+                        "--diagnostics; writes report.json)")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
     config = MatchConfig(max_matches=a.matches, ratio=a.ratio, ransac=a.ransac,
@@ -512,7 +658,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
         p.error("no snippet found (check --raw/--odometry, --split and the exclusions)")
     summary = prepare(snippets, a.out, height=a.height, width=a.width, config=config,
                       workers=a.workers, static_threshold=a.static_threshold,
-                      odometry_root=odo, quiet=a.quiet)
+                      odometry_root=odo, diagnostics=a.diagnostics or a.report,
+                      quiet=a.quiet)
     t = summary["timings_s"]
     print(
         f"{summary['snippets']} snippets ({summary['static_removed']} static removed) in {a.out}; "
@@ -522,6 +669,21 @@ def main(argv: Sequence[str] | None = None) -> dict:
         f"{summary['matches_per_pair_min']}; time resize {t['resize']:.1f}s "
         f"matches {t['matches']:.1f}s"
     )
+    if a.synthetic_gt:
+        t0 = time.perf_counter()
+        copy_synthetic_gt(a.out, a.synthetic_gt, snippets)
+        summary["timings_s"]["synthetic_gt"] = time.perf_counter() - t0
+    if a.report:
+        t0 = time.perf_counter()
+        report = match_report(a.out)
+        summary["report"] = report
+        summary["timings_s"]["report"] = time.perf_counter() - t0
+        print(f"match report on {report['snippets']} snippets ({time.perf_counter() - t0:.1f}s):")
+        for k in STAGES:
+            if k in report:
+                print(f"  {k:9s} " + " ".join(f"{n}={v:.4g}" for n, v in report[k].items()))
+        (Path(a.out) / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    (Path(a.out) / "meta.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
 
