@@ -93,12 +93,14 @@ class _ConvBlock(nn.Module):
 
     def __init__(self, cin: int, cout: int, act: bool = True) -> None:
         super().__init__()
-        self.pad = nn.ReflectionPad2d(1)
         self.conv = nn.Conv2d(cin, cout, 3)
         self.act = nn.ELU(inplace=True) if act else nn.Identity()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.act(self.conv(self.pad(x)))
+        # Reflection needs 2+ pixels per side; tiny inputs (the coarsest level of a 32-pixel
+        # image is 1 pixel tall) fall back to replication.
+        mode = "reflect" if min(x.shape[-2:]) > 1 else "replicate"
+        return self.act(self.conv(F.pad(x, (1, 1, 1, 1), mode=mode)))
 
 
 class DepthNet(nn.Module):

@@ -284,13 +284,14 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
         rank, world = 0, 1
     main_rank = rank == 0
 
-    # Same seed on every rank: identical initial weights (DDP broadcasts rank 0's anyway).
-    torch.manual_seed(args.seed)
-    np.random.seed(args.seed)  # noqa: NPY002
-    random.seed(args.seed)
     if dataset is None:
         dataset = build_dataset(args)
     num_scales = ABLATIONS[args.config].num_scales
+    # Same seed on every rank: identical initial weights (DDP broadcasts rank 0's anyway), and
+    # the weights are a function of --seed alone (seeded right before they are drawn).
+    torch.manual_seed(args.seed)
+    np.random.seed(args.seed)  # noqa: NPY002
+    random.seed(args.seed)
     model = build_model(
         args.resnet,
         args.pretrained,

@@ -1,0 +1,108 @@
+"""Depth and pose networks of the KITTI example (examples/kitti/models.py)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+pytest.importorskip("torchvision")
+
+from examples.kitti.models import (  # noqa: E402
+    SFMLEARNER_POSE_CHANNELS,
+    DepthNet,
+    PoseNet,
+    build_model,
+    cached_imagenet_weights,
+    disp_to_depth,
+)
+
+
+def test_disp_to_depth_range() -> None:
+    d = disp_to_depth(torch.linspace(0, 1, 11), 0.1, 100.0)
+    assert torch.isclose(d[0], torch.tensor(100.0)) and torch.isclose(d[-1], torch.tensor(0.1))
+    assert (d[1:] < d[:-1]).all()  # larger disparity, nearer
+
+
+@pytest.mark.parametrize("num_layers", [18, 50])
+def test_depth_net_scales_and_range(num_layers: int) -> None:
+    torch.manual_seed(0)
+    net = DepthNet(num_layers, num_scales=4, min_depth=0.5, max_depth=80.0)
+    x = torch.rand(2, 3, 32, 104)  # 104 is not a multiple of 32: sizes follow the skips
+    depths = net(x)
+    assert [tuple(d.shape) for d in depths] == [(2, 1, 32 // 2**s, 104 // 2**s) for s in range(4)]
+    for d in depths:
+        assert torch.isfinite(d).all() and (d >= 0.5).all() and (d <= 80.0).all()
+    disps = net.forward_disp(x)
+    assert all(((p >= 0) & (p <= 1)).all() for p in disps)
+    depths[0].mean().backward()
+    assert net.encoder.conv1.weight.grad is not None
+
+
+def test_depth_net_bad_inputs() -> None:
+    net = DepthNet(18, num_scales=1)
+    with pytest.raises(ValueError, match="images"):
+        net(torch.rand(1, 3, 30, 104))
+    with pytest.raises(ValueError, match="images"):
+        net(torch.rand(1, 1, 32, 104))
+    with pytest.raises(ValueError, match="num_scales"):
+        DepthNet(18, num_scales=5)
+    with pytest.raises(ValueError, match="num_layers"):
+        DepthNet(101)
+
+
+def test_pretrained_never_downloads(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path))
+    assert cached_imagenet_weights(18) is None
+    with pytest.raises(FileNotFoundError, match="pretrained"):
+        DepthNet(18, pretrained=True)
+    # A cached file is used: write one where torchvision's URL basename says it lives.
+    import torchvision.models as tvm
+
+    ref = tvm.resnet18(weights=None)
+    path = tmp_path / "checkpoints" / "resnet18-f37072fd.pth"
+    path.parent.mkdir()
+    torch.save(ref.state_dict(), path)
+    assert cached_imagenet_weights(18) == str(path)
+    net = DepthNet(18, pretrained=True)
+    assert torch.equal(net.encoder.conv1.weight, ref.conv1.weight)
+
+
+@pytest.mark.parametrize("channels", [None, SFMLEARNER_POSE_CHANNELS])
+@pytest.mark.parametrize("rotation", ["axis_angle", "euler"])
+def test_pose_net(channels, rotation: str) -> None:
+    torch.manual_seed(0)
+    net = PoseNet(rotation=rotation) if channels is None else PoseNet(channels, rotation)
+    x = torch.rand(3, 3, 3, 32, 104)
+    vec = net.pose_vectors(x)
+    assert vec.shape == (3, 2, 6)
+    T_12, T_32 = net(x)
+    assert T_12.shape == T_32.shape == (3, 4, 4)
+    # The 0.01 output scale starts training near the identity motion.
+    eye = torch.eye(4).expand(3, 4, 4)
+    assert (T_12 - eye).abs().max() < 0.05 and (T_32 - eye).abs().max() < 0.05
+    R = T_12[:, :3, :3]
+    assert torch.allclose(R @ R.mT, torch.eye(3).expand(3, 3, 3), atol=1e-5)
+    # Each output depends on the frames (gradients reach the first convolution).
+    (T_12[:, :3, 3].sum() + T_32[:, :3, 3].sum()).backward()
+    assert net.convs[0].weight.grad.abs().sum() > 0
+
+
+def test_pose_net_bad_inputs() -> None:
+    with pytest.raises(ValueError, match="images"):
+        PoseNet().pose_vectors(torch.rand(2, 9, 32, 104))
+    with pytest.raises(ValueError, match="channels"):
+        PoseNet((16, 32))
+
+
+def test_sfm_model_layout() -> None:
+    torch.manual_seed(0)
+    model = build_model(18, num_scales=2, pose_channels="sfmlearner").eval()  # BN: no batch stats
+    images = torch.rand(2, 3, 3, 32, 104)
+    depths, T_12, T_32 = model(images)
+    assert [tuple(d.shape) for d in depths] == [(2, 3, 1, 32, 104), (2, 3, 1, 16, 52)]
+    # Frame j of snippet b is the depth net applied to images[b, j] alone.
+    alone = model.depth(images[1, 2:3])[0]
+    torch.testing.assert_close(depths[0][1, 2], alone[0], rtol=1e-4, atol=1e-4)
+    assert T_12.shape == (2, 4, 4)
+    with pytest.raises(ValueError, match="pose_channels"):
+        build_model(18, pose_channels="tiny")
