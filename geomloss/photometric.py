@@ -45,7 +45,7 @@ def _check_mask(
 
 
 def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Tensor:
-    r"""Structural similarity map on 3×3 box windows (paper Eq. 3, with the typos corrected).
+    r"""Structural similarity map on 3×3 box windows (paper Eqs. 2–3, printed typos corrected).
 
     .. math::
 
@@ -156,6 +156,11 @@ def photometric_error(
     if not 0.0 <= alpha <= 1.0:
         raise ValueError(f"alpha: expected a value in [0, 1], got {alpha}")
     check_choice(padding, "padding", ("reflect", "valid"))
+    need = 2 if padding == "reflect" else 3
+    if min(target.shape[-2:]) < need:
+        raise ValueError(
+            f"target: padding={padding!r} needs H, W >= {need}, got shape {tuple(target.shape)}"
+        )
     l1 = (synthesized - target).abs().mean(dim=1, keepdim=True)
     dssim = ((1 - ssim(target, synthesized, padding)) / 2).clamp(0, 1).mean(dim=1, keepdim=True)
     if padding == "reflect":
@@ -235,7 +240,8 @@ def masked_mean(
     Args:
         x: values ``(B, C, H, W)``.
         mask: ``bool`` or ``{0, 1}`` float ``(B, 1, H, W)`` or ``(B, C, H, W)``; ``None`` means
-            all pixels. Non-negative float weights give the weighted mean.
+            all pixels. Non-negative float weights give the weighted mean (a float mask that
+            requires grad gets gradients at its non-zero weights only).
         per_image: return one mean per image ``(B,)`` instead of one over the whole batch.
 
     Returns:

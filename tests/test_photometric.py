@@ -295,6 +295,8 @@ def test_bad_inputs():
         ssim(torch.rand(1, 1, 1, 5), torch.rand(1, 1, 1, 5))
     with pytest.raises(ValueError, match="synthesized"):
         photometric_error(x, torch.rand(1, 1, 5, 5))
+    with pytest.raises(ValueError, match="^target"):
+        photometric_error(torch.rand(1, 1, 2, 5), torch.rand(1, 1, 2, 5), padding="valid")
     with pytest.raises(ValueError, match="alpha"):
         photometric_error(x, x, alpha=1.5)
     with pytest.raises(ValueError, match="mask"):
