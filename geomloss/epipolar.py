@@ -30,7 +30,7 @@ __all__ = [
 
 # Points closer than this to the source camera plane (in depth units) count as behind it; the same
 # threshold as the warp's validity mask (DESIGN §4.1, "z_s > eps").
-_MIN_DEPTH = 1e-6
+_MIN_DEPTH = 1e-3
 
 
 def _skew(v: torch.Tensor) -> torch.Tensor:
@@ -271,7 +271,7 @@ def reprojection_loss(
     in source pixels, with :math:`\hat D_t(p)` the target depth bilinearly sampled at the
     (non-integer) target match ``p`` and ``p'`` the source match. (The paper prints
     ``||[R|t] D p - p'||``, omitting the projection ``pi``; the residual is 2-D.) Matches whose
-    point lands behind the source camera (``z_s <= 1e-6``) are excluded from the mean and get a
+    point lands behind the source camera (``z_s <= 1e-3``) are excluded from the mean and get a
     finite zero gradient.
 
     Args:

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-MIN_DEPTH = 1e-6
+MIN_DEPTH = 1e-3  # the warp's z_s > eps
+BOUNDS_SLACK = 1e-3  # the warp's in-bounds slack (px)
 
 
 # ----------------------------------------------------------------------------- poses and scene
@@ -127,7 +128,8 @@ def warp_ref(source: np.ndarray, depth_t: np.ndarray, T_st: np.ndarray, K_t, K_s
             q = K_s @ Xs
             x, y = q[0] / q[2], q[1] / q[2]
             out[:, v, u] = bilinear_zeros(source, x, y)
-            valid[v, u] = 0 <= x <= W - 1 and 0 <= y <= H - 1
+            e = BOUNDS_SLACK
+            valid[v, u] = -e <= x <= W - 1 + e and -e <= y <= H - 1 + e
     return out, valid, zs
 
 
@@ -190,7 +192,7 @@ def depth_consistency_ref(depth_t, depth_w, mask, variant="mean_aligned", zs=Non
     return masked_mean_ref(maps, mask), maps
 
 
-def multiview_ref(I1, I3, D1, D3, T31, K, s1, s3, alpha=0.15):
+def multiview_ref(I1, I3, D1, D3, T31, K, s1, s3, alpha=0.15, variant="mean_aligned"):
     """Eq. 9 summed over both directions; inputs per batch (B, ...)."""
     total = 0.0
     B = I1.shape[0]
@@ -203,9 +205,18 @@ def multiview_ref(I1, I3, D1, D3, T31, K, s1, s3, alpha=0.15):
             if direction == 1:
                 Da, Db, Ia, Ib, T = Db, Da, I3[b], I1[b], np.linalg.inv(T31[b])
             src = np.concatenate([Ib, Db], axis=0)
-            w, valid, _ = warp_ref(src, Da, T, K[b], K[b])
+            w, valid, zs = warp_ref(src, Da, T, K[b], K[b])
             C = Ia.shape[0]
-            e = photometric_ref(Ia, w[:C], alpha) + np.abs(Da[0] - w[C])
+            if variant == "mean_aligned":
+                de = np.abs(Da[0] - w[C])
+            else:
+                de = np.zeros_like(zs)
+                for v in range(zs.shape[0]):
+                    for u in range(zs.shape[1]):
+                        total_depth = w[C, v, u] + zs[v, u]
+                        if valid[v, u] and total_depth > 0:
+                            de[v, u] = abs(w[C, v, u] - zs[v, u]) / total_depth
+            e = photometric_ref(Ia, w[:C], alpha) + de
             maps[b, direction] = np.where(valid, e, 0.0)
             num += maps[b, direction].sum()
             den += valid.sum()

@@ -80,7 +80,7 @@ def reprojection_ref(
     T: np.ndarray,
     K_t: np.ndarray,
     K_s: np.ndarray,
-    min_depth: float = 1e-6,
+    min_depth: float = 1e-3,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-match residual (B, N) in pixels and the kept mask (valid and in front)."""
     B, N, _ = matches.shape

@@ -1,0 +1,323 @@
+"""Depth consistency losses: scale-aligned forward-backward (Eq. 8) and multi-view (Eq. 9).
+
+Monocular depth is known only up to scale, and the network's scale drifts between frames. The
+paper therefore compares the target depth ``D_t`` with the source depth warped into the target
+view, ``D~ = D_s(p_s)``, after aligning their means over the valid pixels (Eq. 8), and checks
+the two outer frames of a 3-view snippet against each other through the chained pose
+``T_31 = T_32 · T_12⁻¹`` (Eq. 9; the paper prints the product in the opposite order, which is the
+camera-pose convention, see the "Losses" docs page and :func:`geomloss.se3.triplet_pose`).
+
+Nothing is recomputed across terms: :func:`scale_ratio` is exposed so that an objective
+computes ``s_12`` and ``s_32`` once and passes them to both :func:`depth_consistency_loss`
+(``scale=``) and :func:`multiview_consistency_loss` (``scale_1=``, ``scale_3=``).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from geomloss._checks import check_choice, check_tensor
+from geomloss.photometric import masked_mean, photometric_error
+from geomloss.warp import inverse_warp
+
+__all__ = [
+    "normalize_depth",
+    "scale_ratio",
+    "depth_consistency_loss",
+    "multiview_consistency_loss",
+]
+
+
+def _mask_weight(mask: object, name: str, like: torch.Tensor, sizes: dict[str, int]):
+    """A ``bool`` or ``{0,1}`` float ``(B, 1, H, W)`` mask as weights of ``like``'s dtype."""
+    check_tensor(mask, name, ("B", 1, "H", "W"), floating=False, sizes=sizes)
+    assert isinstance(mask, torch.Tensor)
+    if mask.dtype != torch.bool and not mask.is_floating_point():
+        raise TypeError(f"{name}: expected a bool or floating-point mask, got dtype {mask.dtype}")
+    if mask.device != like.device:
+        raise ValueError(
+            f"{name}: expected device {like.device} (as the other inputs), got {mask.device}"
+        )
+    return mask.to(like.dtype)
+
+
+def _check_scale(scale: object, name: str, B: int, like: torch.Tensor) -> torch.Tensor:
+    """A per-image scale: ``None`` (1), a number or a ``(B,)`` tensor -> ``(B, 1, 1, 1)``."""
+    if scale is None:
+        return like.new_ones(B, 1, 1, 1)
+    if isinstance(scale, int | float) and not isinstance(scale, bool):
+        return like.new_full((B, 1, 1, 1), float(scale))
+    check_tensor(scale, name, (B,), like=like)
+    assert isinstance(scale, torch.Tensor)
+    return scale.view(B, 1, 1, 1)
+
+
+def normalize_depth(depth: torch.Tensor) -> torch.Tensor:
+    r"""Mean-normalise each depth map: :math:`D \leftarrow D / \operatorname{mean}(D)` (§3.3).
+
+    Removes the per-image scale before the consistency terms. The mean is clamped at the dtype's
+    smallest normal number, so an all-zero map stays 0 instead of becoming NaN.
+
+    Args:
+        depth: ``(B, 1, H, W)`` positive depth.
+
+    Returns:
+        ``(B, 1, H, W)`` with unit mean per image.
+
+    Example:
+        >>> d = torch.tensor([1.0, 3.0]).view(2, 1, 1, 1).expand(2, 1, 2, 2)
+        >>> normalize_depth(d).flatten(1)
+        tensor([[1., 1., 1., 1.],
+                [1., 1., 1., 1.]])
+    """
+    check_tensor(depth, "depth", (None, 1, None, None))
+    mean = depth.mean(dim=(1, 2, 3), keepdim=True)
+    return depth / mean.clamp_min(torch.finfo(depth.dtype).tiny)
+
+
+def scale_ratio(
+    depth_target: torch.Tensor, depth_warped: torch.Tensor, mask: torch.Tensor
+) -> torch.Tensor:
+    r"""Mean ratio that aligns a warped depth to the target depth over a mask (Eq. 8).
+
+    .. math::
+        s = \frac{\operatorname{mean}(D_t \circ M)}{\operatorname{mean}(\tilde D \circ M)}
+          = \frac{\sum_p M(p) D_t(p)}{\sum_p M(p) \tilde D(p)}
+
+    per image. An empty mask (or a zero denominator) gives ``s = 1`` with a zero, finite
+    gradient (double-where). Values outside the mask are never read, so the zeros that the
+    warp's padding leaves there do not matter. The ratio is differentiable; ``detach()`` it if
+    the alignment should not be trained.
+
+    Args:
+        depth_target: ``(B, 1, H, W)`` target depth ``D_t``.
+        depth_warped: ``(B, 1, H, W)`` source depth warped into the target view ``D~``.
+        mask: ``(B, 1, H, W)`` ``bool`` or ``{0, 1}`` float (e.g. the warp's ``valid``).
+
+    Returns:
+        ``(B,)`` ratios.
+
+    Example:
+        >>> dt = torch.full((2, 1, 3, 3), 4.0)
+        >>> mask = torch.ones(2, 1, 3, 3, dtype=torch.bool); mask[1] = False
+        >>> scale_ratio(dt, dt / 2, mask)
+        tensor([2., 1.])
+    """
+    sizes: dict[str, int] = {}
+    check_tensor(depth_target, "depth_target", ("B", 1, "H", "W"), sizes=sizes)
+    check_tensor(depth_warped, "depth_warped", ("B", 1, "H", "W"), like=depth_target, sizes=sizes)
+    w = _mask_weight(mask, "mask", depth_target, sizes)
+    keep = w != 0
+    zero = torch.zeros_like(depth_target)
+    num = (torch.where(keep, depth_target, zero) * w).sum(dim=(1, 2, 3))
+    den = (torch.where(keep, depth_warped, zero) * w).sum(dim=(1, 2, 3))
+    ok = den > 0
+    return torch.where(ok, num / torch.where(ok, den, torch.ones_like(den)), 1.0)
+
+
+def depth_consistency_loss(
+    depth_target: torch.Tensor,
+    depth_source_warped: torch.Tensor,
+    mask: torch.Tensor,
+    variant: str = "mean_aligned",
+    projected_depth: torch.Tensor | None = None,
+    scale: torch.Tensor | float | None = None,
+    reduction: str = "mean",
+) -> torch.Tensor:
+    r"""Forward-backward depth consistency between a target and a warped source depth (Eq. 8).
+
+    ``variant="mean_aligned"`` (the paper's, the objective's default):
+
+    .. math::
+        L_{depth} = \frac{1}{|M|}\sum_{p \in M} \big| s\,\tilde D(p) - D_t(p) \big|,
+        \qquad s = \frac{\operatorname{mean}(D_t \circ M)}{\operatorname{mean}(\tilde D \circ M)}
+
+    with :math:`\tilde D = D_s(p_s)` the source depth sampled at the target pixels' projections.
+    It is invariant to the scale of the source depth and scales linearly with the target depth.
+    It is not geometrically exact: it compares depths measured in two different camera frames,
+    so it is 0 for a rigid scene only when the motion does not change depths (e.g. sideways).
+
+    ``variant="projected"`` (SC-SfMLearner's geometry-consistency, exact for any rigid motion)
+    compares :math:`\tilde D` with the depth :math:`z_s` of the target points in the source frame
+    (``WarpResult.projected_depth``), normalised to be scale-free and bounded in ``[0, 1]``:
+
+    .. math::
+        L = \frac{1}{|M|}\sum_{p \in M} \frac{|\tilde D(p) - z_s(p)|}{\tilde D(p) + z_s(p)}
+
+    (a pixel with :math:`\tilde D + z_s \le 0`, possible only outside a valid mask, gives 0).
+
+    Args:
+        depth_target: ``(B, 1, H, W)`` target depth ``D_t``.
+        depth_source_warped: ``(B, 1, H, W)`` ``D~``, the source depth resampled into the target
+            view (the depth channel of the same :func:`~geomloss.warp.inverse_warp` call that
+            synthesises the image).
+        mask: ``(B, 1, H, W)`` ``bool`` or ``{0, 1}`` float, e.g. ``WarpResult.valid``.
+        variant: ``"mean_aligned"`` or ``"projected"``.
+        projected_depth: ``(B, 1, H, W)`` ``z_s``; required by ``"projected"``.
+        scale: precomputed :func:`scale_ratio` ``(B,)`` (or a number) for ``"mean_aligned"``;
+            ``None`` computes it here. Passing it avoids recomputing ``s`` when the objective
+            also needs it for :func:`multiview_consistency_loss`.
+        reduction: ``"mean"`` (masked mean; 0 with zero gradient for an empty mask) or ``"none"``
+            (the ``(B, 1, H, W)`` per-pixel map, 0 outside the mask).
+
+    Returns:
+        scalar, or ``(B, 1, H, W)``.
+
+    Example:
+        >>> dt = torch.rand(2, 1, 4, 5) + 1
+        >>> valid = torch.ones(2, 1, 4, 5, dtype=torch.bool)
+        >>> depth_consistency_loss(dt, 3 * dt, valid).abs() < 1e-6   # scale-aligned: 0
+        tensor(True)
+        >>> depth_consistency_loss(dt, dt, valid, "projected", projected_depth=dt)
+        tensor(0.)
+    """
+    sizes: dict[str, int] = {}
+    check_tensor(depth_target, "depth_target", ("B", 1, "H", "W"), sizes=sizes)
+    check_tensor(
+        depth_source_warped, "depth_source_warped", ("B", 1, "H", "W"), like=depth_target,
+        sizes=sizes,
+    )
+    w = _mask_weight(mask, "mask", depth_target, sizes)
+    check_choice(variant, "variant", ("mean_aligned", "projected"))
+    check_choice(reduction, "reduction", ("mean", "none"))
+    keep = w != 0
+    if variant == "mean_aligned":
+        if scale is None:
+            s = scale_ratio(depth_target, depth_source_warped, mask).view(-1, 1, 1, 1)
+        else:
+            s = _check_scale(scale, "scale", sizes["B"], depth_target)
+        err = (s * depth_source_warped - depth_target).abs()
+    else:
+        if projected_depth is None:
+            raise ValueError("projected_depth: required by variant='projected', got None")
+        check_tensor(
+            projected_depth, "projected_depth", ("B", 1, "H", "W"), like=depth_target, sizes=sizes
+        )
+        den = depth_source_warped + projected_depth
+        # Double-where: the ratio only ever sees a positive denominator.
+        ok = keep & (den > 0)
+        ratio = (depth_source_warped - projected_depth).abs() / torch.where(
+            ok, den, torch.ones_like(den)
+        )
+        err = torch.where(ok, ratio, 0.0)
+    if reduction == "none":
+        return torch.where(keep, err, 0.0) * w
+    return masked_mean(err, w)
+
+
+def _inverse_pose(T: torch.Tensor) -> torch.Tensor:
+    """``[R | t]⁻¹ = [Rᵀ | −Rᵀ t]`` (exact for rigid poses; no general matrix inverse)."""
+    R_inv = T[..., :3, :3].mT
+    t_inv = -(R_inv @ T[..., :3, 3:])
+    top = torch.cat([R_inv, t_inv], dim=-1)
+    return torch.cat([top, T[..., 3:, :]], dim=-2)
+
+
+def multiview_consistency_loss(
+    image_1: torch.Tensor,
+    image_3: torch.Tensor,
+    depth_1: torch.Tensor,
+    depth_3: torch.Tensor,
+    T_31: torch.Tensor,
+    K: torch.Tensor,
+    scale_1: torch.Tensor | float | None = None,
+    scale_3: torch.Tensor | float | None = None,
+    alpha: float = 0.15,
+    mask_1: torch.Tensor | None = None,
+    mask_3: torch.Tensor | None = None,
+    variant: str = "mean_aligned",
+    reduction: str = "mean",
+) -> torch.Tensor:
+    r"""Multi-view (triplet) consistency of the two outer frames of a snippet (Eq. 9).
+
+    With target frame 2, ``T_31 = triplet_pose(T_12, T_32) = T_32 · T_12⁻¹`` maps frame-1 points
+    into frame 3 (and ``T_13 = T_31⁻¹``). The depths are first brought to the target's scale,
+    ``D̄_1 = s_12 D_1`` and ``D̄_3 = s_32 D_3`` (the :func:`scale_ratio` of the pairs (2, 1) and
+    (2, 3), passed in as ``scale_1``, ``scale_3``), then frame 3 is warped into frame 1:
+
+    .. math::
+        L_{1 \leftarrow 3} = \frac{1}{|M_{13}|}\sum_{p \in M_{13}}
+            \Big(\alpha |I_1 - \tilde I_1^{(3)}| + (1-\alpha) L_{SSIM}(I_1, \tilde I_1^{(3)})
+            + |\bar D_1 - \bar D_1^{(3)}|\Big)(p)
+
+    and the same with 1 and 3 swapped; the loss is the **sum** of the two directions. Like
+    Eq. 8, the depth part compares depths measured in two camera frames and vanishes on a rigid
+    scene only when the motion keeps depths; ``variant="projected"`` replaces it by the exact
+    :math:`|\bar D_1^{(3)} - z_3| / (\bar D_1^{(3)} + z_3)` with :math:`z_3` the depth of frame
+    1's points in frame 3 (as in :func:`depth_consistency_loss`). Each
+    direction resamples the image and the depth of its source frame in **one**
+    :func:`~geomloss.warp.inverse_warp` call (channels stacked). ``M_13`` is that warp's
+    ``valid`` (in bounds and in front of the camera), times ``mask_1`` (``mask_3`` for the
+    other direction) when given.
+
+    Args:
+        image_1: ``(B, C, H, W)`` frame 1.
+        image_3: ``(B, C, H, W)`` frame 3.
+        depth_1: ``(B, 1, H, W)`` depth of frame 1.
+        depth_3: ``(B, 1, H, W)`` depth of frame 3.
+        T_31: ``(B, 4, 4)`` pose mapping frame-1 points into frame 3.
+        K: ``(B, 3, 3)`` or ``(3, 3)`` intrinsics (one camera for the snippet).
+        scale_1: ``s_12`` ``(B,)`` or a number; ``None`` means 1 (depths used as given).
+        scale_3: ``s_32`` likewise.
+        alpha: weight of the L1 term (paper 0.15).
+        mask_1: optional ``(B, 1, H, W)`` extra mask in frame 1 (e.g. the composite mask).
+        mask_3: optional ``(B, 1, H, W)`` extra mask in frame 3.
+        variant: depth part, ``"mean_aligned"`` (the paper's, default) or ``"projected"``.
+        reduction: ``"mean"`` (scalar, sum of the two masked means; 0 for empty masks) or
+            ``"none"`` (``(B, 2, H, W)``: channel 0 the per-pixel error in frame 1, channel 1 in
+            frame 3, 0 outside their masks).
+
+    Returns:
+        scalar, or ``(B, 2, H, W)``.
+
+    Example:
+        >>> K = torch.tensor([[20.0, 0, 7.5], [0, 20.0, 5.5], [0, 0, 1]])
+        >>> img = torch.rand(1, 3, 12, 16); depth = torch.full((1, 1, 12, 16), 5.0)
+        >>> T = torch.eye(4)[None]                      # frames 1 and 3 coincide
+        >>> multiview_consistency_loss(img, img, depth, depth, T, K).abs() < 1e-5
+        tensor(True)
+        >>> multiview_consistency_loss(img, img, depth, depth, T, K, reduction="none").shape
+        torch.Size([1, 2, 12, 16])
+    """
+    sizes: dict[str, int] = {}
+    check_tensor(image_1, "image_1", ("B", "C", "H", "W"), sizes=sizes)
+    check_tensor(image_3, "image_3", ("B", "C", "H", "W"), like=image_1, sizes=sizes)
+    check_tensor(depth_1, "depth_1", ("B", 1, "H", "W"), like=image_1, sizes=sizes)
+    check_tensor(depth_3, "depth_3", ("B", 1, "H", "W"), like=image_1, sizes=sizes)
+    check_tensor(T_31, "T_31", ("B", 4, 4), like=image_1, sizes=sizes)
+    check_choice(variant, "variant", ("mean_aligned", "projected"))
+    check_choice(reduction, "reduction", ("mean", "none"))
+    B, C = sizes["B"], sizes["C"]
+    d1 = _check_scale(scale_1, "scale_1", B, image_1) * depth_1
+    d3 = _check_scale(scale_3, "scale_3", B, image_1) * depth_3
+    extra = [
+        None if m is None else _mask_weight(m, n, image_1, sizes)
+        for m, n in ((mask_1, "mask_1"), (mask_3, "mask_3"))
+    ]
+    T_13 = _inverse_pose(T_31)
+
+    maps, total = [], image_1.new_zeros(())
+    for I_t, D_t, I_s, D_s, T_st, m in (
+        (image_1, d1, image_3, d3, T_31, extra[0]),
+        (image_3, d3, image_1, d1, T_13, extra[1]),
+    ):
+        warp = inverse_warp(torch.cat([I_s, D_s], dim=1), D_t, T_st, K)
+        D_w = warp.image[:, C:]
+        w = warp.valid.to(image_1.dtype) if m is None else warp.valid * m
+        if variant == "mean_aligned":
+            depth_err = (D_t - D_w).abs()
+        else:
+            z = warp.projected_depth
+            den = D_w + z
+            ok = warp.valid & (den > 0)  # double-where, as in depth_consistency_loss
+            depth_err = torch.where(
+                ok, (D_w - z).abs() / torch.where(ok, den, torch.ones_like(den)), 0.0
+            )
+        err = photometric_error(I_t, warp.image[:, :C], alpha) + depth_err
+        if reduction == "none":
+            maps.append(torch.where(w != 0, err, 0.0) * w)
+        else:
+            total = total + masked_mean(err, w)
+    if reduction == "none":
+        return torch.cat(maps, dim=1)
+    return total
