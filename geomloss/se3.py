@@ -50,44 +50,79 @@ def _theta2_switch(dtype: torch.dtype) -> float:
     return 0.1 if dtype == torch.float64 else 1.0
 
 
-def _abc(theta2: torch.Tensor, need_c: bool = True) -> tuple[torch.Tensor, ...]:
+def _select(m: torch.Tensor, nm: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``a`` where ``m == 1`` else ``b``, for float masks ``m`` and ``nm = 1 - m``.
+
+    Exact (``a * 1 + b * 0``) as long as both branches are finite, which every caller ensures by
+    evaluating each branch on substituted inputs (double-where). Two multiplies and an add are
+    several times cheaper than ``torch.where`` (forward and backward) on the CPU builds we measured.
+    """
+    return a * m + b * nm
+
+
+class _Switch:
+    """The series/closed-form switch on theta**2, shared by every coefficient of one call."""
+
+    def __init__(self, theta2: torch.Tensor) -> None:
+        switch = _theta2_switch(theta2.dtype)
+        self.m = (theta2 < switch).to(theta2.dtype)  # 1 where the series is used
+        self.nm = 1 - self.m
+        # The series see 0 where they are not selected (no overflow of x**4 at huge angles) ...
+        self.x_series = theta2 * self.m
+        # ... and the closed forms see 2 * switch where they are not selected (double-where).
+        self.x_closed = theta2 * self.nm + (2.0 * switch) * self.m
+
+
+def _abc(sw: _Switch, need_c: bool = True) -> tuple[torch.Tensor, ...]:
     """A = sin t / t, B = (1 - cos t) / t**2, C = (t - sin t) / t**3 as functions of t**2."""
-    switch = _theta2_switch(theta2.dtype)
-    small = theta2 < switch
-    x = theta2
+    x = sw.x_series
     # Series (Horner form) in x = t**2, five terms each.
-    a_s = 1 - x / 6 * (1 - x / 20 * (1 - x / 42 * (1 - x / 72)))
-    b_s = 0.5 * (1 - x / 12 * (1 - x / 30 * (1 - x / 56 * (1 - x / 90))))
-    # Closed forms on a substituted x >= switch where the series is chosen: sqrt, the divisions
-    # and their derivatives are then finite on both branches (double-where).
-    xs = torch.where(small, torch.full_like(x, 2.0 * switch), x)
+    a_s = 1 - x * (1 / 6) * (1 - x * (1 / 20) * (1 - x * (1 / 42) * (1 - x * (1 / 72))))
+    b_s = 0.5 - x * (1 / 24) * (1 - x * (1 / 30) * (1 - x * (1 / 56) * (1 - x * (1 / 90))))
+    xs = sw.x_closed
     t = xs.sqrt()
+    inv_t = 1 / t
     sin_t = t.sin()
-    a_c = sin_t / t
+    a_c = sin_t * inv_t
     # 1 - cos t = 2 sin^2(t/2): no cancellation for small t (matters for float32 translations).
-    half = (0.5 * t).sin()
-    b_c = 2.0 * half * half / xs
-    a = torch.where(small, a_s, a_c)
-    b = torch.where(small, b_s, b_c)
+    half = (0.5 * t).sin() * inv_t
+    b_c = 2.0 * half * half
+    a = _select(sw.m, sw.nm, a_s, a_c)
+    b = _select(sw.m, sw.nm, b_s, b_c)
     if not need_c:
         return a, b
-    c_s = (1 - x / 20 * (1 - x / 42 * (1 - x / 72 * (1 - x / 110)))) / 6
-    c_c = (t - sin_t) / (xs * t)
-    c = torch.where(small, c_s, c_c)
-    return a, b, c
+    c_s = (1 / 6) - x * (1 / 120) * (1 - x * (1 / 42) * (1 - x * (1 / 72) * (1 - x * (1 / 110))))
+    c_c = (1 - a_c) / xs
+    return a, b, _select(sw.m, sw.nm, c_s, c_c)
 
 
-def _vinv_coefficient(theta2: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+def _vinv_coefficient(sw: _Switch, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """D = (1 - (t/2) cot(t/2)) / t**2, the K**2 coefficient of V^-1 = I - K/2 + D K**2."""
-    switch = _theta2_switch(theta2.dtype)
-    small = theta2 < switch
-    x = theta2
-    d_s = 1 / 12 + x * (1 / 720 + x * (1 / 30240 + x * (1 / 1209600 + x / 47900160)))
+    x = sw.x_series
+    d_s = (1 / 12) + x * ((1 / 720) + x * ((1 / 30240) + x * ((1 / 1209600) + x * (1 / 47900160))))
     # (t/2) cot(t/2) = A / (2 B); B > 0 on [0, pi] so the closed form is finite there, and it is
-    # evaluated on a substituted theta2 where the series is selected.
-    xs = torch.where(small, torch.full_like(x, 2.0 * switch), x)
-    d_c = (1 - a / (2 * b)) / xs
-    return torch.where(small, d_s, d_c)
+    # evaluated on the substituted theta2 where the series is selected.
+    d_c = (1 - 0.5 * a / b) / sw.x_closed
+    return _select(sw.m, sw.nm, d_s, d_c)
+
+
+# Component layout. The maps are computed entry by entry on (...,) planes: one elementwise op
+# per entry is far cheaper (forward and backward) than broadcast (..., 3, 3) products. Planes
+# are made contiguous once (ops on strided views are several times slower), and the outputs are
+# stacked along a new *first* dim and transposed once (stack along the last dim is much slower).
+
+
+def _planes(x: torch.Tensor, event_dims: int) -> tuple[torch.Tensor, ...]:
+    """The entries of the last ``event_dims`` dims of ``x`` as contiguous (...,) tensors."""
+    flat = x.reshape(x.shape[: x.dim() - event_dims] + (-1,))
+    return flat.movedim(-1, 0).contiguous().unbind(0)
+
+
+def _interleave(entries: tuple[torch.Tensor, ...], event_shape: tuple[int, ...]) -> torch.Tensor:
+    """Inverse of _planes: (...,) entries -> contiguous (..., *event_shape)."""
+    batch = entries[0].shape
+    out = torch.stack(entries, dim=0).reshape(len(entries), -1).t().contiguous()
+    return out.reshape(batch + event_shape)
 
 
 # --------------------------------------------------------------------------------------------
@@ -116,17 +151,37 @@ def hat(v: torch.Tensor) -> torch.Tensor:
     return torch.stack((o, -z, y, z, o, -x, -y, x, o), dim=-1).reshape(v.shape + (3,))
 
 
-def _so3_exp(omega: torch.Tensor, a: torch.Tensor, b: torch.Tensor, theta2: torch.Tensor):
+Entries = tuple[torch.Tensor, ...]
+
+
+def _so3_exp_entries(
+    wx: torch.Tensor,
+    wy: torch.Tensor,
+    wz: torch.Tensor,
+    a: torch.Tensor,
+    b: torch.Tensor,
+    theta2: torch.Tensor,
+) -> Entries:
     # R = I + A K + B K^2 with K^2 = w w^T - theta^2 I, i.e. R = cos(t) I + A K + B w w^T;
     # cos t = 1 - B theta^2 stays exact at tiny angles (no cos of a substituted angle).
-    cos_t = 1 - b * theta2
-    bw = b[..., None] * omega
-    R = bw[..., :, None] * omega[..., None, :]
-    aw = a[..., None] * omega
-    ax, ay, az = aw.unbind(-1)
-    c = cos_t
-    R = R + torch.stack((c, -az, ay, az, c, -ax, -ay, ax, c), dim=-1).reshape(omega.shape + (3,))
-    return R
+    # Everything is computed entry by entry on (...,) tensors: one elementwise op per entry is
+    # far cheaper (forward and backward) than broadcast (..., 3, 3) products and cats.
+    c = 1 - b * theta2
+    bx, by, bz = b * wx, b * wy, b * wz
+    ax, ay, az = a * wx, a * wy, a * wz
+    bxy, bxz, byz = bx * wy, bx * wz, by * wz
+    return (
+        c + bx * wx, bxy - az, bxz + ay,
+        bxy + az, c + by * wy, byz - ax,
+        bxz - ay, byz + ax, c + bz * wz,
+    )  # fmt: skip
+
+
+def _pose_from_entries(R: Entries, tx: torch.Tensor, ty: torch.Tensor, tz: torch.Tensor):
+    """(..., 4, 4) [[R, t], [0, 0, 0, 1]] from 9 rotation entries (row-major) and t."""
+    o = torch.zeros_like(tx)
+    one = torch.ones_like(tx)
+    return _interleave((*R[0:3], tx, *R[3:6], ty, *R[6:9], tz, o, o, o, one), (4, 4))
 
 
 def so3_exp(omega: torch.Tensor) -> torch.Tensor:
@@ -151,9 +206,10 @@ def so3_exp(omega: torch.Tensor) -> torch.Tensor:
                 [0., 0., 1.]])
     """
     check_tensor(omega, "omega", ("...", 3))
-    theta2 = (omega * omega).sum(-1)
-    a, b = _abc(theta2, need_c=False)
-    return _so3_exp(omega, a, b, theta2)
+    wx, wy, wz = _planes(omega, 1)
+    theta2 = wx * wx + wy * wy + wz * wz
+    a, b = _abc(_Switch(theta2), need_c=False)
+    return _interleave(_so3_exp_entries(wx, wy, wz, a, b, theta2), (3, 3))
 
 
 def _log_switch(dtype: torch.dtype) -> float:
@@ -192,58 +248,54 @@ def so3_log(R: torch.Tensor) -> torch.Tensor:
         tensor([ 0.1000, -0.2000,  0.3000], dtype=torch.float64)
     """
     check_tensor(R, "R", ("...", 3, 3))
-    diag = R.diagonal(dim1=-2, dim2=-1)
-    c = 0.5 * (diag.sum(-1) - 1)
-    s = 0.5 * torch.stack(
-        (R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]),
-        dim=-1,
-    )
-    y = (s * s).sum(-1)  # sin^2(theta)
+    return _interleave(_so3_log_entries(_planes(R, 2)), (3,))
+
+
+def _so3_log_entries(r: Entries) -> Entries:
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
+    c = 0.5 * (r00 + r11 + r22 - 1)
+    sx, sy, sz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
+    y = sx * sx + sy * sy + sz * sz  # sin^2(theta)
+    dt = y.dtype
     near_pi = c < -0.5
-    small = (y < _log_switch(R.dtype)) & (c > 0)
-    generic = ~(small | near_pi)
+    small = (y < _log_switch(dt)) & (c > 0)
+    m_pi, m_small = near_pi.to(dt), small.to(dt)
+    m_gen = 1 - m_pi - m_small  # the three masks partition every element
+    nm_pi = 1 - m_pi
 
     # Small and generic angles: omega = theta / sin(theta) * s.
-    f_s = 1 + y * (1 / 6 + y * (3 / 40 + y * (5 / 112 + y * 35 / 1152)))
-    # sqrt and the division see 1 wherever this branch is not selected (double-where).
-    ys = torch.where(generic, y, torch.ones_like(y))
-    r = ys.sqrt()
-    f_c = torch.atan2(r, c) / r
-    omega = torch.where(small, f_s, f_c)[..., None] * s
+    f_s = 1 + y * ((1 / 6) + y * ((3 / 40) + y * ((5 / 112) + y * (35 / 1152))))
+    # sqrt, atan2 and the division see (1, c) wherever this branch is not selected.
+    rs = (y * m_gen + (1 - m_gen)).sqrt()
+    f = f_s * m_small + (torch.atan2(rs, c) / rs) * (1 - m_small)
 
-    # Near pi: axis from the symmetric part. B' = (R + R^T)/2 - c I = (1 - c) n n^T; its row k
-    # with the largest diagonal has norm (1 - c)|n_k| >= (1 - c)/sqrt(3) >= 0.86 here.
-    sym = 0.5 * (R + R.transpose(-1, -2)) - c[..., None, None] * torch.eye(
-        3, dtype=R.dtype, device=R.device
-    )
-    k = (diag - c[..., None]).argmax(dim=-1)
-    row = torch.take_along_dim(sym, k[..., None, None], dim=-2).squeeze(-2)
-    # Outside this branch the row may vanish (identity): normalise a substituted (1, 1, 1).
-    row = torch.where(near_pi[..., None], row, torch.ones_like(row))
-    n = row / (row * row).sum(-1, keepdim=True).sqrt()
-    d = (n * s).sum(-1)
-    flip = d < 0
-    n = torch.where(flip[..., None], -n, n)
-    d = torch.where(flip, -d, d)  # = sin(theta) >= 0, exactly 0 at pi
-    # atan2 at (0, -1) has a finite gradient; (d, c) is made (0, -1) outside the branch, where
-    # (0, 0) could otherwise occur.
-    c_pi = torch.where(near_pi, c, -torch.ones_like(c))
-    omega_pi = torch.atan2(d, c_pi)[..., None] * n
-    return torch.where(near_pi[..., None], omega_pi, omega)
+    # Near pi: axis from the symmetric part S = (R + R^T)/2 - c I = (1 - c) n n^T; its row k
+    # with the largest diagonal entry has norm (1 - c)|n_k| >= (1 - c)/sqrt(3) >= 0.86 here.
+    d0, d1, d2 = r00 - c, r11 - c, r22 - c
+    s01, s02, s12 = 0.5 * (r01 + r10), 0.5 * (r02 + r20), 0.5 * (r12 + r21)
+    k0b = (d0 >= d1) & (d0 >= d2)
+    k1b = ~k0b & (d1 >= d2)
+    k0, k1 = k0b.to(dt), k1b.to(dt)
+    k2 = 1 - k0 - k1
+    # Row k; outside this branch the row may vanish (identity): use a substituted (1, 1, 1).
+    k0, k1, k2 = k0 * m_pi, k1 * m_pi, k2 * m_pi
+    vx = d0 * k0 + s01 * k1 + s02 * k2 + nm_pi
+    vy = s01 * k0 + d1 * k1 + s12 * k2 + nm_pi
+    vz = s02 * k0 + s12 * k1 + d2 * k2 + nm_pi
+    inv = (vx * vx + vy * vy + vz * vz).rsqrt()
+    # Sign: n . s = sin(theta) >= 0 (exactly 0 at pi, where either sign is a logarithm).
+    dot = (vx * sx + vy * sy + vz * sz) * inv
+    sign = 1 - 2 * (dot < 0).to(dt)
+    # atan2 at (0, -1) has a finite gradient; (sin, cos) is made (0, -1) outside the branch,
+    # where (0, 0) could otherwise occur.
+    g = torch.atan2(dot * sign, c * m_pi - nm_pi) * (sign * inv) * m_pi
+    f = f * nm_pi
+    return (g * vx + f * sx, g * vy + f * sy, g * vz + f * sz)
 
 
 # --------------------------------------------------------------------------------------------
 # SE(3)
 # --------------------------------------------------------------------------------------------
-
-
-def _assemble(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-    """[[R, t], [0, 0, 0, 1]] from (..., 3, 3) and (..., 3) (broadcast)."""
-    batch = torch.broadcast_shapes(R.shape[:-2], t.shape[:-1])
-    top = torch.cat((R.expand(batch + (3, 3)), t.expand(batch + (3,))[..., None]), dim=-1)
-    bottom = torch.zeros(4, dtype=R.dtype, device=R.device)
-    bottom[3] = 1
-    return torch.cat((top, bottom.expand(batch + (1, 4))), dim=-2)
 
 
 def se3_exp(xi: torch.Tensor) -> torch.Tensor:
@@ -274,14 +326,15 @@ def se3_exp(xi: torch.Tensor) -> torch.Tensor:
         torch.Size([2, 5, 4, 4])
     """
     check_tensor(xi, "xi", ("...", 6))
-    rho, omega = xi[..., :3], xi[..., 3:]
-    theta2 = (omega * omega).sum(-1)
-    a, b, c = _abc(theta2)
-    R = _so3_exp(omega, a, b, theta2)
-    w_dot_rho = (omega * rho).sum(-1, keepdim=True)
-    t = a[..., None] * rho + b[..., None] * torch.linalg.cross(omega, rho, dim=-1)
-    t = t + (c[..., None] * w_dot_rho) * omega
-    return _assemble(R, t)
+    px, py, pz, wx, wy, wz = _planes(xi, 1)
+    theta2 = wx * wx + wy * wy + wz * wz
+    a, b, c = _abc(_Switch(theta2))
+    R = _so3_exp_entries(wx, wy, wz, a, b, theta2)
+    cd = c * (wx * px + wy * py + wz * pz)
+    tx = a * px + b * (wy * pz - wz * py) + cd * wx
+    ty = a * py + b * (wz * px - wx * pz) + cd * wy
+    tz = a * pz + b * (wx * py - wy * px) + cd * wz
+    return _pose_from_entries(R, tx, ty, tz)
 
 
 def se3_log(T: torch.Tensor) -> torch.Tensor:
@@ -306,15 +359,19 @@ def se3_log(T: torch.Tensor) -> torch.Tensor:
         [0.5, -1.0, 2.0, 0.1, 0.2, -0.3]
     """
     check_tensor(T, "T", ("...", 4, 4))
-    omega = so3_log(T[..., :3, :3])
-    t = T[..., :3, 3]
-    theta2 = (omega * omega).sum(-1)
-    a, b = _abc(theta2, need_c=False)
-    d = _vinv_coefficient(theta2, a, b)
-    # K^2 t = omega (omega . t) - theta^2 t.
-    k2t = omega * (omega * t).sum(-1, keepdim=True) - theta2[..., None] * t
-    rho = t - 0.5 * torch.linalg.cross(omega, t, dim=-1) + d[..., None] * k2t
-    return torch.cat((rho, omega), dim=-1)
+    r00, r01, r02, tx, r10, r11, r12, ty, r20, r21, r22, tz = _planes(T[..., :3, :], 2)
+    wx, wy, wz = _so3_log_entries((r00, r01, r02, r10, r11, r12, r20, r21, r22))
+    theta2 = wx * wx + wy * wy + wz * wz
+    sw = _Switch(theta2)
+    a, b = _abc(sw, need_c=False)
+    d = _vinv_coefficient(sw, a, b)
+    # rho = t - (omega x t)/2 + D K^2 t with K^2 t = omega (omega . t) - theta^2 t.
+    dd = d * (wx * tx + wy * ty + wz * tz)
+    e = 1 - d * theta2
+    px = e * tx - 0.5 * (wy * tz - wz * ty) + dd * wx
+    py = e * ty - 0.5 * (wz * tx - wx * tz) + dd * wy
+    pz = e * tz - 0.5 * (wx * ty - wy * tx) + dd * wz
+    return _interleave((px, py, pz, wx, wy, wz), (6,))
 
 
 def se3_inverse(T: torch.Tensor) -> torch.Tensor:
@@ -334,9 +391,12 @@ def se3_inverse(T: torch.Tensor) -> torch.Tensor:
         True
     """
     check_tensor(T, "T", ("...", 4, 4))
-    Rt = T[..., :3, :3].transpose(-1, -2)
-    t = -(Rt @ T[..., :3, 3:4]).squeeze(-1)
-    return _assemble(Rt, t)
+    r00, r01, r02, tx, r10, r11, r12, ty, r20, r21, r22, tz = _planes(T[..., :3, :], 2)
+    Rt = (r00, r10, r20, r01, r11, r21, r02, r12, r22)
+    ux = -(r00 * tx + r10 * ty + r20 * tz)
+    uy = -(r01 * tx + r11 * ty + r21 * tz)
+    uz = -(r02 * tx + r12 * ty + r22 * tz)
+    return _pose_from_entries(Rt, ux, uy, uz)
 
 
 def transform_points(T_ab: torch.Tensor, X_b: torch.Tensor) -> torch.Tensor:
@@ -395,11 +455,13 @@ def euler_to_matrix(angles: torch.Tensor) -> torch.Tensor:
                 [0., 0., 1.]])
     """
     check_tensor(angles, "angles", ("...", 3))
-    c = angles.cos()
-    s = angles.sin()
-    cx, cy, cz = c.unbind(-1)
-    sx, sy, sz = s.unbind(-1)
-    entries = (
+    return _interleave(_euler_entries(*_planes(angles, 1)), (3, 3))
+
+
+def _euler_entries(rx: torch.Tensor, ry: torch.Tensor, rz: torch.Tensor) -> Entries:
+    cx, cy, cz = rx.cos(), ry.cos(), rz.cos()
+    sx, sy, sz = rx.sin(), ry.sin(), rz.sin()
+    return (
         cy * cz,
         -cy * sz,
         sy,
@@ -410,7 +472,6 @@ def euler_to_matrix(angles: torch.Tensor) -> torch.Tensor:
         sx * cz + cx * sy * sz,
         cx * cy,
     )
-    return torch.stack(entries, dim=-1).reshape(angles.shape + (3,))
 
 
 def _matrix_to_euler(R: torch.Tensor) -> torch.Tensor:
@@ -460,9 +521,14 @@ def pose_vec_to_matrix(vec: torch.Tensor, rotation: str = "axis_angle") -> torch
     """
     check_tensor(vec, "vec", ("...", 6))
     check_choice(rotation, "rotation", _ROTATIONS)
-    r = vec[..., 3:]
-    R = so3_exp(r) if rotation == "axis_angle" else euler_to_matrix(r)
-    return _assemble(R, vec[..., :3])
+    tx, ty, tz, r0, r1, r2 = _planes(vec, 1)
+    if rotation == "axis_angle":
+        theta2 = r0 * r0 + r1 * r1 + r2 * r2
+        a, b = _abc(_Switch(theta2), need_c=False)
+        R = _so3_exp_entries(r0, r1, r2, a, b, theta2)
+    else:
+        R = _euler_entries(r0, r1, r2)
+    return _pose_from_entries(R, tx, ty, tz)
 
 
 def matrix_to_pose_vec(T: torch.Tensor, rotation: str = "axis_angle") -> torch.Tensor:
