@@ -8,11 +8,13 @@ frame → source frame, DESIGN §2)::
 so the whole geometry is two small per-batch matrices, ``M = K_s R K_t⁻¹`` (3×3) and
 ``b = K_s t`` (3×1). ``M p̃`` over the pixel grid is separable (``x·M[:, 0] + y·M[:, 1] + M[:, 2]``),
 so no homogeneous pixel grid is ever materialised; one multiply-add by the depth gives the
-homogeneous source coordinates ``h``, one division their pixels, one multiply-add the normalised
-``grid_sample`` grid (``2x/(W_s − 1) − 1``, ``align_corners=True``), written directly in the
-``(B, H, W, 2)`` layout ``grid_sample`` reads. The backward pass of this geometry is written by
-hand (a ``torch.autograd.Function``; first-order gradients), which roughly halves the number of
-full-resolution passes compared with autograd's generic one.
+homogeneous source coordinates ``h`` (``(B, 3, H, W)``), one multiply by ``1/z`` their pixels,
+one multiply-add the normalised ``grid_sample`` grid (``2x/(W_s − 1) − 1``,
+``align_corners=True``). Everything stays channel-first, on long contiguous rows;
+``grid_sample`` reads the grid through a permuted (free) view. The backward pass of this
+geometry is written by hand (a ``torch.autograd.Function``; first-order gradients), with about
+half the full-resolution passes of autograd's generic one, so the warp costs little more than
+the ``grid_sample`` it ends with.
 
 The validity mask is analytic: ``p_s`` inside ``[0, W_s − 1] × [0, H_s − 1]`` (with a slack of
 ``1e-3`` px that absorbs float32 rounding of ``K_s K_t⁻¹``) **and** ``z_s > eps``. Points with
@@ -26,6 +28,7 @@ from typing import Any, NamedTuple
 
 import torch
 import torch.nn.functional as F
+from torch.autograd.function import once_differentiable
 
 from geomloss._checks import check_choice, check_tensor
 from geomloss.pinhole import BEHIND_CAMERA, _check_K
@@ -69,11 +72,13 @@ def _scale(height: int, width: int, like: torch.Tensor) -> torch.Tensor:
 
 
 class _WarpGeometry(torch.autograd.Function):
-    """``(M, b, D) -> (pixels, grid, z, valid)`` in the ``(B, H, W, ·)`` layout.
+    """``(M, b, D) -> (pixels, grid, z, valid)``, all channel-first ``(B, ·, H, W)``.
 
     ``h = D · (M p̃) + b``, ``pixels = h_xy / h_z`` (sentinel where ``h_z ≤ eps``),
-    ``grid = pixels · scale − 1``. Hand-written backward: with ``r = 1/h_z`` (0 behind the
-    camera) and ``G = ∂L/∂pixels`` (including ``scale · ∂L/∂grid``),
+    ``grid = pixels · scale − 1``. Channel-first planes keep every elementwise pass on long
+    contiguous rows (a ``(…, 3)``-last layout is several times slower on CPU); ``grid_sample``
+    reads the grid through a permuted view at no extra cost. Hand-written backward: with
+    ``r = 1/h_z`` (0 behind the camera) and ``G = ∂L/∂pixels`` (including ``scale · ∂L/∂grid``),
     ``∂L/∂h = (r G_x, r G_y, −r (G · pixels) + ∂L/∂z)``; then ``∂L/∂D = ∂L/∂h · M p̃``,
     ``∂L/∂b = Σ ∂L/∂h`` and ``∂L/∂M = Σ D ∂L/∂h p̃ᵀ``.
     """
@@ -91,25 +96,28 @@ class _WarpGeometry(torch.autograd.Function):
         B, _, H, W = depth.shape
         xs = torch.arange(W, dtype=depth.dtype, device=depth.device)
         ys = torch.arange(H, dtype=depth.dtype, device=depth.device)
-        # M p̃ = x·M[:, 0] + (y·M[:, 1] + M[:, 2]): a (B,1,W,3) row plus a (B,H,1,3) column.
-        q = torch.addcmul(M[:, None, None, :, 2], ys.view(1, H, 1, 1), M[:, None, None, :, 1])
-        q = q + xs.view(1, 1, W, 1) * M[:, None, None, :, 0]
-        h = torch.addcmul(b.view(B, 1, 1, 3), q, depth.view(B, H, W, 1))
-        z = h[..., 2:]
+        # M p̃ = x·M[:, 0] + (y·M[:, 1] + M[:, 2]): a (B,3,1,W) row plus a (B,3,H,1) column.
+        column = torch.addcmul(M[:, :, 2, None, None], ys.view(1, 1, H, 1), M[:, :, 1, None, None])
+        q = torch.addcmul(column, xs.view(1, 1, 1, W), M[:, :, 0, None, None])  # (B, 3, H, W)
+        h = torch.addcmul(b.view(B, 3, 1, 1), q, depth)
+        z = h[:, 2:]
         front = z > eps
         # 1/z where z > eps, else 1/inf = 0: no division ever sees z ≤ eps.
         r = torch.where(front, z, torch.inf).reciprocal()
-        pixels = torch.where(front, h[..., :2] * r, BEHIND_CAMERA)
-        scale = _scale(src_height, src_width, depth)
-        grid = torch.addcmul(scale.new_full((2,), -1.0), pixels, scale)
+        pixels = torch.where(front, h[:, :2] * r, BEHIND_CAMERA)
+        scale = _scale(src_height, src_width, depth).view(1, 2, 1, 1)
+        grid = torch.addcmul(scale.new_full((1, 2, 1, 1), -1.0), pixels, scale)
+        # In bounds (±slack). The sentinel is out of bounds, so this also implies z > eps.
         bound = scale * _BOUNDS_SLACK + 1.0
-        valid = (grid.abs() <= bound).all(dim=-1, keepdim=True) & front
+        inside = grid.abs() <= bound
+        valid = inside[:, :1] & inside[:, 1:]
         ctx.save_for_backward(M, depth, q, r, pixels, scale, xs, ys)
         ctx.set_materialize_grads(False)
         ctx.mark_non_differentiable(valid)
         return pixels, grid, z, valid
 
     @staticmethod
+    @once_differentiable  # saved intermediates (q, 1/z) are not differentiable: say so loudly
     def backward(  # type: ignore[override]
         ctx: Any,
         g_pixels: torch.Tensor | None,
@@ -118,32 +126,36 @@ class _WarpGeometry(torch.autograd.Function):
         _g_valid: torch.Tensor | None,
     ) -> tuple[torch.Tensor | None, ...]:
         M, depth, q, r, pixels, scale, xs, ys = ctx.saved_tensors
-        B, _, H, W = depth.shape
-        G = None if g_grid is None else g_grid * scale
-        if g_pixels is not None:
-            G = g_pixels if G is None else G + g_pixels
-        if G is None and g_z is None:
+        if g_grid is None and g_pixels is None and g_z is None:
             return None, None, None, None, None, None
-        if G is None:
-            gh = F.pad(g_z, (2, 0))
+        # ∂L/∂h_xy = r·(scale·∂L/∂grid + ∂L/∂pixels), r = 0 behind the camera (no gradient
+        # through the sentinel). grid_sample's ∂L/∂grid arrives interleaved ((B, H, W, 2) in
+        # memory); the planar factor comes first so the products are planar again.
+        a_xy = None
+        if g_grid is not None:
+            a_xy = (r * scale) * g_grid
+        if g_pixels is not None:
+            a_xy = r * g_pixels if a_xy is None else torch.addcmul(a_xy, r, g_pixels)
+        if a_xy is None:
+            gh = F.pad(g_z, (0, 0, 0, 0, 2, 0))
         else:
-            a_xy = G * r  # r = 0 behind the camera: no gradient through the sentinel
-            a_z = -(a_xy * pixels).sum(dim=-1, keepdim=True)
+            # ∂L/∂h_z = −(a_x·x + a_y·y) (+ ∂L/∂z), written per plane.
+            a_z = torch.addcmul(a_xy[:, :1] * pixels[:, :1], a_xy[:, 1:], pixels[:, 1:]).neg_()
             if g_z is not None:
                 a_z = a_z + g_z
-            gh = torch.cat((a_xy, a_z), dim=-1)  # ∂L/∂h, (B, H, W, 3)
+            gh = torch.cat((a_xy, a_z), dim=1)  # ∂L/∂h, (B, 3, H, W)
         need_M, need_b, need_D = ctx.needs_input_grad[:3]
         g_M = g_b = g_D = None
         if need_D:
-            g_D = (gh * q).sum(dim=-1).view(B, 1, H, W)
+            g_D = (gh * q).sum(dim=1, keepdim=True)
         if need_b:
-            g_b = gh.sum(dim=(1, 2))
+            g_b = gh.sum(dim=(2, 3))
         if need_M:
-            dgh = gh * depth.view(B, H, W, 1)
-            per_row = dgh.sum(dim=2)  # (B, H, 3)
-            col0 = torch.matmul(xs, dgh.sum(dim=1))  # Σ x ∂L/∂(Dq), (B, 3)
-            col1 = torch.matmul(ys, per_row)
-            col2 = per_row.sum(dim=1)
+            dgh = gh * depth
+            per_row = dgh.sum(dim=3)  # (B, 3, H)
+            col0 = torch.matmul(dgh.sum(dim=2), xs)  # Σ x ∂L/∂(D q), (B, 3)
+            col1 = torch.matmul(per_row, ys)
+            col2 = per_row.sum(dim=2)
             g_M = torch.stack((col0, col1, col2), dim=-1)
         return g_M, g_b, g_D, None, None, None
 
@@ -215,13 +227,11 @@ def inverse_warp(
     M = torch.matmul(torch.matmul(K_s, T_st[:, :3, :3]), K_t_inv)
     b = torch.matmul(K_s, T_st[:, :3, 3:]).squeeze(-1)
     pixels, grid, z, valid = _WarpGeometry.apply(M, b, depth_target, H_s, W_s, float(eps))
-    image = F.grid_sample(source, grid, mode="bilinear", padding_mode=padding, align_corners=True)
-    return WarpResult(
-        image=image,
-        valid=valid.permute(0, 3, 1, 2),
-        pixels=pixels.permute(0, 3, 1, 2),
-        projected_depth=z.permute(0, 3, 1, 2),
+    # grid_sample reads the (B, H, W, 2) grid through strides: the permute is a free view.
+    image = F.grid_sample(
+        source, grid.permute(0, 2, 3, 1), mode="bilinear", padding_mode=padding, align_corners=True
     )
+    return WarpResult(image=image, valid=valid, pixels=pixels, projected_depth=z)
 
 
 def sample(tensor: torch.Tensor, pixels: torch.Tensor, padding: str = "zeros") -> torch.Tensor:

@@ -359,3 +359,12 @@ def test_torch_compile_fullgraph_matches_eager():
         torch.testing.assert_close(a, b)
     for a, b in zip(g_eager, g_comp):
         torch.testing.assert_close(a, b)
+
+
+def test_double_backward_is_refused_not_silently_wrong():
+    source, depth, T, K_t, K_s = _problem(9, 1, 1, 3, 4, 3, 4)
+    d = t(depth, torch.float64).requires_grad_()
+    out = inverse_warp(t(source, torch.float64), d, t(T, torch.float64), t(K_t, torch.float64))
+    (g,) = torch.autograd.grad(out.pixels.sum(), d, create_graph=True)
+    with pytest.raises(RuntimeError):
+        g.sum().backward()
