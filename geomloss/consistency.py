@@ -18,6 +18,7 @@ import torch
 
 from geomloss._checks import check_choice, check_tensor
 from geomloss.photometric import masked_mean, photometric_error
+from geomloss.se3 import se3_inverse
 from geomloss.warp import inverse_warp
 
 __all__ = [
@@ -205,14 +206,6 @@ def depth_consistency_loss(
     return masked_mean(err, w)
 
 
-def _inverse_pose(T: torch.Tensor) -> torch.Tensor:
-    """``[R | t]⁻¹ = [Rᵀ | −Rᵀ t]`` (exact for rigid poses; no general matrix inverse)."""
-    R_inv = T[..., :3, :3].mT
-    t_inv = -(R_inv @ T[..., :3, 3:])
-    top = torch.cat([R_inv, t_inv], dim=-1)
-    return torch.cat([top, T[..., 3:, :]], dim=-2)
-
-
 def multiview_consistency_loss(
     image_1: torch.Tensor,
     image_3: torch.Tensor,
@@ -294,7 +287,7 @@ def multiview_consistency_loss(
         None if m is None else _mask_weight(m, n, image_1, sizes)
         for m, n in ((mask_1, "mask_1"), (mask_3, "mask_3"))
     ]
-    T_13 = _inverse_pose(T_31)
+    T_13 = se3_inverse(T_31)
 
     maps, total = [], image_1.new_zeros(())
     for I_t, D_t, I_s, D_s, T_st, m in (

@@ -15,6 +15,7 @@ from geomloss.consistency import (
     normalize_depth,
     scale_ratio,
 )
+from geomloss.se3 import triplet_pose
 from geomloss.warp import inverse_warp
 from tests.reference import consistency_ref as ref
 
@@ -321,11 +322,6 @@ def test_rigid_scene_multiview_through_triplet_pose(variant):
         T_3w = ref.pose([0.01, -0.07, 0.0], [0.35, 0.05, -0.2])
     T_12 = T_1w @ np.linalg.inv(T_2w)
     T_32 = T_3w @ np.linalg.inv(T_2w)
-    try:
-        from geomloss.se3 import triplet_pose
-    except ImportError:  # se3 not landed yet: the same product by hand
-        def triplet_pose(a, b):
-            return b @ torch.linalg.inv(a)
     T_31 = triplet_pose(t64(T_12[None]), t64(T_32[None]))
     np.testing.assert_allclose(T_31[0].numpy(), T_3w @ np.linalg.inv(T_1w), atol=1e-12)
     I1, D1 = ref.render(T_1w, K_SCENE, HS, WS)

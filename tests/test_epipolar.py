@@ -360,3 +360,11 @@ def test_bad_inputs():
         reprojection_loss(m, v, D[:1], Tt, Kt)
     with pytest.raises(ValueError, match="reduction"):
         reprojection_loss(m, v, D, Tt, Kt, reduction="max")
+
+
+def test_essential_gradcheck_and_float32():
+    T = torch.as_tensor(scene.pose([0.1, -0.2, 0.3], [0.5, 0.1, -1.0]))[None]
+    assert torch.autograd.gradcheck(essential_matrix, (T.requires_grad_(),))
+    T32 = T.detach().float().requires_grad_()
+    (g,) = torch.autograd.grad(essential_matrix(T32).sum(), T32)
+    assert torch.isfinite(g).all()
