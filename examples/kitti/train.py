@@ -91,6 +91,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--rotation", default="axis_angle", choices=("axis_angle", "euler"))
     p.add_argument("--min-depth", type=float, default=0.1)
     p.add_argument("--max-depth", type=float, default=100.0)
+    p.add_argument(
+        "--num-scales", type=int, default=None, help="depth scales in the loss (default: config's)"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2, help="DataLoader worker processes")
     p.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: cuda if available)")
@@ -121,9 +124,17 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 # schedule, data, one step
 
 
+def objective_config(args: argparse.Namespace) -> ObjectiveConfig:
+    """The ablation row ``--config`` (with ``--num-scales`` if given)."""
+    cfg = ABLATIONS[args.config]
+    if getattr(args, "num_scales", None):
+        cfg = dataclasses.replace(cfg, num_scales=args.num_scales)
+    return cfg
+
+
 def stage_config(args: argparse.Namespace, step: int) -> tuple[str, ObjectiveConfig]:
     """The stage name and objective configuration of a (0-based) global step."""
-    cfg = ABLATIONS[args.config]
+    cfg = objective_config(args)
     if step < args.pretrain_steps:
         # Pre-training: photometric + smoothness (+ the dense consistency terms), no matches.
         return "pretrain", dataclasses.replace(
@@ -286,7 +297,7 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
 
     if dataset is None:
         dataset = build_dataset(args)
-    num_scales = ABLATIONS[args.config].num_scales
+    num_scales = objective_config(args).num_scales
     # Same seed on every rank: identical initial weights (DDP broadcasts rank 0's anyway), and
     # the weights are a function of --seed alone (seeded right before they are drawn).
     torch.manual_seed(args.seed)
@@ -364,7 +375,7 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
                     "world_size": world,
                     "num_scales": num_scales,
                     "image_size": image_size,
-                    "config": dataclasses.asdict(ABLATIONS[args.config]),
+                    "config": dataclasses.asdict(objective_config(args)),
                     "args": vars(args),
                 },
                 ckpt_path,
