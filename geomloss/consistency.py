@@ -54,7 +54,7 @@ def _check_scale(scale: object, name: str, B: int, like: torch.Tensor) -> torch.
 
 
 def normalize_depth(depth: torch.Tensor) -> torch.Tensor:
-    r"""Mean-normalise each depth map: :math:`D \leftarrow D / \operatorname{mean}(D)` (§3.3).
+    r"""Mean-normalise each depth map, :math:`D \leftarrow D / \operatorname{mean}(D)` (Eq. 8).
 
     Removes the per-image scale before the consistency terms. The mean is clamped at the dtype's
     smallest normal number, so an all-zero map stays 0 instead of becoming NaN.

@@ -246,8 +246,10 @@ def _bilinear_at(depth: torch.Tensor, pixels: torch.Tensor) -> torch.Tensor:
     the last row/column (or a hair outside) reads the edge value rather than a zero.
     """
     H, W = depth.shape[-2:]
-    scale = pixels.new_tensor([2.0 / max(W - 1, 1), 2.0 / max(H - 1, 1)])
-    grid = (pixels * scale - 1.0)[:, None]  # (B, 1, N, 2)
+    # Python-scalar multiplies (no host->device tensor copy); 2x/(W-1) - 1 as everywhere.
+    gx = pixels[..., 0] * (2.0 / max(W - 1, 1)) - 1.0
+    gy = pixels[..., 1] * (2.0 / max(H - 1, 1)) - 1.0
+    grid = torch.stack([gx, gy], dim=-1)[:, None]  # (B, 1, N, 2)
     out = torch.nn.functional.grid_sample(
         depth, grid, mode="bilinear", padding_mode="border", align_corners=True
     )
