@@ -96,13 +96,14 @@ def _abc(sw: _Switch, need_c: bool = True) -> tuple[torch.Tensor, ...]:
     return a, b, _select(sw.m, sw.nm, c_s, c_c)
 
 
-def _vinv_coefficient(sw: _Switch, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+def _vinv_coefficient(sw: _Switch) -> torch.Tensor:
     """D = (1 - (t/2) cot(t/2)) / t**2, the K**2 coefficient of V^-1 = I - K/2 + D K**2."""
     x = sw.x_series
     d_s = (1 / 12) + x * ((1 / 720) + x * ((1 / 30240) + x * ((1 / 1209600) + x * (1 / 47900160))))
-    # (t/2) cot(t/2) = A / (2 B); B > 0 on [0, pi] so the closed form is finite there, and it is
-    # evaluated on the substituted theta2 where the series is selected.
-    d_c = (1 - 0.5 * a / b) / sw.x_closed
+    # sin(t/2) > 0 on (0, pi], and the closed form sees the substituted theta2 where the series
+    # is selected, so the division is finite on both branches.
+    h = 0.5 * sw.x_closed.sqrt()
+    d_c = (1 - h * h.cos() / h.sin()) / sw.x_closed
     return _select(sw.m, sw.nm, d_s, d_c)
 
 
@@ -257,17 +258,11 @@ def _so3_log_entries(r: Entries) -> Entries:
     sx, sy, sz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
     y = sx * sx + sy * sy + sz * sz  # sin^2(theta)
     dt = y.dtype
-    near_pi = c < -0.5
+    near_pi = c <= -0.5
     small = (y < _log_switch(dt)) & (c > 0)
     m_pi, m_small = near_pi.to(dt), small.to(dt)
     m_gen = 1 - m_pi - m_small  # the three masks partition every element
     nm_pi = 1 - m_pi
-
-    # Small and generic angles: omega = theta / sin(theta) * s.
-    f_s = 1 + y * ((1 / 6) + y * ((3 / 40) + y * ((5 / 112) + y * (35 / 1152))))
-    # sqrt, atan2 and the division see (1, c) wherever this branch is not selected.
-    rs = (y * m_gen + (1 - m_gen)).sqrt()
-    f = f_s * m_small + (torch.atan2(rs, c) / rs) * (1 - m_small)
 
     # Near pi: axis from the symmetric part S = (R + R^T)/2 - c I = (1 - c) n n^T; its row k
     # with the largest diagonal entry has norm (1 - c)|n_k| >= (1 - c)/sqrt(3) >= 0.86 here.
@@ -275,21 +270,28 @@ def _so3_log_entries(r: Entries) -> Entries:
     s01, s02, s12 = 0.5 * (r01 + r10), 0.5 * (r02 + r20), 0.5 * (r12 + r21)
     k0b = (d0 >= d1) & (d0 >= d2)
     k1b = ~k0b & (d1 >= d2)
-    k0, k1 = k0b.to(dt), k1b.to(dt)
-    k2 = 1 - k0 - k1
+    k0, k1 = k0b.to(dt) * m_pi, k1b.to(dt) * m_pi
+    k2 = m_pi - k0 - k1
     # Row k; outside this branch the row may vanish (identity): use a substituted (1, 1, 1).
-    k0, k1, k2 = k0 * m_pi, k1 * m_pi, k2 * m_pi
     vx = d0 * k0 + s01 * k1 + s02 * k2 + nm_pi
     vy = s01 * k0 + d1 * k1 + s12 * k2 + nm_pi
     vz = s02 * k0 + s12 * k1 + d2 * k2 + nm_pi
-    inv = (vx * vx + vy * vy + vz * vz).rsqrt()
+    inv = 1 / (vx * vx + vy * vy + vz * vz).sqrt()
     # Sign: n . s = sin(theta) >= 0 (exactly 0 at pi, where either sign is a logarithm).
     dot = (vx * sx + vy * sy + vz * sz) * inv
     sign = 1 - 2 * (dot < 0).to(dt)
-    # atan2 at (0, -1) has a finite gradient; (sin, cos) is made (0, -1) outside the branch,
-    # where (0, 0) could otherwise occur.
-    g = torch.atan2(dot * sign, c * m_pi - nm_pi) * (sign * inv) * m_pi
-    f = f * nm_pi
+
+    # One atan2 for both branches: theta = atan2(sin, c) with sin = |s| (generic angles) or
+    # n . s (near pi). |s| = sqrt(y) sees 1 wherever the generic branch is not selected, so
+    # sqrt and the division below stay finite; atan2 never meets (0, 0): near pi c < -1/2, for
+    # small angles the substituted sin is 1, and generic angles have |s| > 0.
+    rs = (y * m_gen + (1 - m_gen)).sqrt()
+    theta = torch.atan2(rs * nm_pi + (dot * sign) * m_pi, c)
+    # omega = theta / sin(theta) * s (small: the series of asin(y)/y in y = sin^2 theta).
+    f_s = 1 + y * ((1 / 6) + y * ((3 / 40) + y * ((5 / 112) + y * (35 / 1152))))
+    f = f_s * m_small + (theta / rs) * m_gen
+    # omega = theta * n near pi, n = sign * v / |v|.
+    g = theta * (sign * inv) * m_pi
     return (g * vx + f * sx, g * vy + f * sy, g * vz + f * sz)
 
 
@@ -359,12 +361,11 @@ def se3_log(T: torch.Tensor) -> torch.Tensor:
         [0.5, -1.0, 2.0, 0.1, 0.2, -0.3]
     """
     check_tensor(T, "T", ("...", 4, 4))
-    r00, r01, r02, tx, r10, r11, r12, ty, r20, r21, r22, tz = _planes(T[..., :3, :], 2)
+    # All 16 planes in one transposing copy (cheaper than slicing the 3 x 4 block first).
+    r00, r01, r02, tx, r10, r11, r12, ty, r20, r21, r22, tz = _planes(T, 2)[:12]
     wx, wy, wz = _so3_log_entries((r00, r01, r02, r10, r11, r12, r20, r21, r22))
     theta2 = wx * wx + wy * wy + wz * wz
-    sw = _Switch(theta2)
-    a, b = _abc(sw, need_c=False)
-    d = _vinv_coefficient(sw, a, b)
+    d = _vinv_coefficient(_Switch(theta2))
     # rho = t - (omega x t)/2 + D K^2 t with K^2 t = omega (omega . t) - theta^2 t.
     dd = d * (wx * tx + wy * ty + wz * tz)
     e = 1 - d * theta2
@@ -391,7 +392,7 @@ def se3_inverse(T: torch.Tensor) -> torch.Tensor:
         True
     """
     check_tensor(T, "T", ("...", 4, 4))
-    r00, r01, r02, tx, r10, r11, r12, ty, r20, r21, r22, tz = _planes(T[..., :3, :], 2)
+    r00, r01, r02, tx, r10, r11, r12, ty, r20, r21, r22, tz = _planes(T, 2)[:12]
     Rt = (r00, r10, r20, r01, r11, r21, r02, r12, r22)
     ux = -(r00 * tx + r10 * ty + r20 * tz)
     uy = -(r01 * tx + r11 * ty + r21 * tz)
