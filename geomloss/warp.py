@@ -179,8 +179,9 @@ def inverse_warp(
     ``"border"``). Forward and backward are finite everywhere (double-where).
 
     ``source`` may have any number of channels: resample every source-frame map (image, depth,
-    features, …) in **one** call by stacking them along ``C`` — one ``grid_sample`` is cheaper than
-    several (DESIGN §8). Source and target sizes may differ (``K_source`` then describes the
+    features, …) in **one** call by stacking them along ``C`` (DESIGN §8): the geometry is then
+    computed once and one ``grid_sample`` serves all maps (one launch and one grid read on a
+    GPU). Source and target sizes may differ (``K_source`` then describes the
     source resolution). Gradients flow to ``source``, ``depth_target``, ``T_st`` and both ``K``.
 
     Args:
