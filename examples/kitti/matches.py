@@ -74,8 +74,8 @@ class MatchConfig:
 
     max_matches: int = 100
     ratio: float = 0.8
-    ransac: str = "usac_accurate"
-    ransac_threshold: float = 1.0
+    ransac: str = "ransac"
+    ransac_threshold: float = 0.5
     ransac_confidence: float = 0.999
     ransac_iters: int = 2000
     tol: float = 1.0
