@@ -1,0 +1,724 @@
+"""Procedural street scene and vectorised NumPy ray caster behind ``examples.kitti.synthetic``.
+
+The world frame is East-North-Up (metres, z up) with the ground plane at ``z = 0``. The scene is
+a curved road (a centreline given by its curvature as a function of arclength), an infinite
+textured ground plane whose texture lives in road coordinates ``(s, d)`` (arclength, signed
+lateral offset, ``d > 0`` to the left), and oriented boxes: buildings, poles, parked cars and
+cars that drive along the lanes. Everything is rendered analytically (ray/plane and ray/slab
+tests, no meshes). Aliasing is kept in check by trilinear mip-mapped texture filtering with the
+per-pixel footprint; geometric edges are not super-sampled.
+
+This module is private: the public entry point is :func:`examples.kitti.synthetic.generate`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+# ---------------------------------------------------------------------------------------------
+# textures
+# ---------------------------------------------------------------------------------------------
+
+
+def _periodic_noise(rng: np.random.Generator, h: int, w: int, cell: float) -> np.ndarray:
+    """Smooth periodic value noise of roughly ``cell`` texels correlation length, std ~ 1."""
+    gh, gw = max(1, round(h / cell)), max(1, round(w / cell))
+    small = rng.standard_normal((gh, gw)).astype(np.float32)
+    # Wrap-pad by two cells so bicubic interpolation is periodic, then crop the middle.
+    pad = np.pad(small, 2, mode="wrap")
+    big = cv2.resize(pad, (round((gw + 4) * w / gw), round((gh + 4) * h / gh)),
+                     interpolation=cv2.INTER_CUBIC)
+    oy, ox = round(2 * h / gh), round(2 * w / gw)
+    return big[oy:oy + h, ox:ox + w]
+
+
+def _fbm(rng: np.random.Generator, h: int, w: int, cell: float, octaves: int) -> np.ndarray:
+    """Fractal (multi-octave) periodic noise; fine octaves give SIFT its corners."""
+    out = np.zeros((h, w), np.float32)
+    amp, total = 1.0, 0.0
+    for _ in range(octaves):
+        if cell < 1.0:
+            break
+        out += amp * _periodic_noise(rng, h, w, cell)
+        total += amp
+        amp *= 0.6
+        cell /= 2.0
+    return out / max(total, 1e-6)
+
+
+def _blobs(rng: np.random.Generator, img: np.ndarray, n: int, size: tuple[float, float],
+           strength: float, px: float, colour: float = 0.15) -> None:
+    """Paint ``n`` random rectangles, ellipses and strokes (sizes in metres) onto ``img``: a
+    brightness change of up to ``strength`` with a tint of ``colour`` times that."""
+    h, w = img.shape[:2]
+    for _ in range(n):
+        kind = rng.integers(0, 3)
+        cx, cy = int(rng.integers(0, w)), int(rng.integers(0, h))
+        a = max(1, int(rng.uniform(*size) / px))
+        b = max(1, int(rng.uniform(*size) / px))
+        off = rng.uniform(-strength, strength) + colour * rng.uniform(-strength, strength, 3)
+        col = tuple(float(c) for c in np.clip(img[cy, cx] + off, 0, 1))
+        if kind == 0:
+            cv2.rectangle(img, (cx - a, cy - b), (cx + a, cy + b), col, -1)
+        elif kind == 1:
+            cv2.ellipse(img, (cx, cy), (a, b), float(rng.uniform(0, 180)), 0, 360, col, -1)
+        else:
+            pts = np.cumsum(rng.normal(0, a, (5, 2)), 0) + (cx, cy)
+            cv2.polylines(img, [pts.astype(np.int32)], False, col, max(1, b // 3))
+
+
+def ground_texture(rng: np.random.Generator, px: float) -> np.ndarray:
+    """Road tile in road coordinates: columns = arclength (51.2 m), rows = d from +12.8 m (top)
+    to -12.8 m: asphalt, dashed centre line, lane edge lines, parking bays, kerbs, paving."""
+    w, h = round(51.2 / px), round(25.6 / px)
+    s = (np.arange(w, dtype=np.float32) + 0.5) * px
+    d = 12.8 - (np.arange(h, dtype=np.float32) + 0.5) * px
+    S, D = np.meshgrid(s, d)
+    ad = np.abs(D)
+    fine = _fbm(rng, h, w, 0.6 / px, 6)
+    coarse = _fbm(rng, h, w, 4.0 / px, 3)
+    img = np.empty((h, w, 3), np.float32)
+    asphalt = 0.30 + 0.07 * fine + 0.05 * coarse
+    img[...] = asphalt[..., None] * np.array([1.0, 1.0, 1.04], np.float32)
+    _blobs(rng, img, int(900 * 51.2 * 25.6 / 1310), (0.05, 0.6), 0.12, px)
+    # Kerb stones and paving slabs with a random tone per stone.
+    tone = rng.uniform(-0.08, 0.08, 4096).astype(np.float32)
+    slab_i = (np.floor(S / 0.5).astype(np.int64) * 7919 + np.floor(D / 0.5).astype(np.int64)) % 4096
+    paving = 0.52 + tone[slab_i] + 0.06 * fine
+    joint = (np.mod(S, 0.5) < px * 1.2) | (np.mod(D, 0.5) < px * 1.2)
+    paving = np.where(joint, paving - 0.15, paving)
+    side = ad > 6.25
+    img[side] = (paving[side, None] * np.array([1.02, 1.0, 0.95], np.float32))
+    kerb = (ad > 6.0) & (ad <= 6.25)
+    kerb_i = np.floor(S / 0.9).astype(np.int64) % 4096
+    img[kerb] = (0.62 + tone[kerb_i][kerb] + 0.05 * fine[kerb])[:, None]
+    _blobs(rng, img, 250, (0.05, 0.3), 0.15, px)   # stains, chewing gum, leaves
+    # Markings are painted last so they stay crisp; worn by multiplicative noise.
+    paint = 0.80 + 0.08 * fine
+    centre = (ad < 0.075) & (np.mod(S, 6.4) < 3.0)
+    edge = np.abs(ad - 3.5) < 0.06
+    bay = (ad > 3.5) & (ad < 6.0) & (np.mod(S, 6.4) < 0.1)
+    for m in (centre, edge, bay):
+        img[m] = paint[m, None]
+    # Irregular white arrows / symbols in the lanes: random thick strokes.
+    for _ in range(6):
+        cx, cy = int(rng.integers(0, w)), int(h / 2 + rng.choice([-1, 1]) * 1.75 / px)
+        pts = np.cumsum(rng.normal(0, 0.4 / px, (4, 2)), 0) + (cx, cy)
+        cv2.polylines(img, [pts.astype(np.int32)], False, (0.8, 0.8, 0.8), max(1, round(0.1 / px)))
+    return np.clip(img, 0, 1)
+
+
+def facade_texture(rng: np.random.Generator, px: float) -> np.ndarray:
+    """20.48 m x 10.24 m facade tile: plaster or brick, four storeys of irregular windows,
+    shop fronts and doors at street level, pipes and posters. Row 0 is the top."""
+    w, h = round(20.48 / px), round(10.24 / px)
+    X, Y = np.meshgrid((np.arange(w) + 0.5) * px, (np.arange(h) + 0.5) * px)
+    palette = np.array([[0.80, 0.74, 0.62], [0.62, 0.62, 0.60], [0.62, 0.34, 0.26],
+                        [0.86, 0.84, 0.80], [0.78, 0.62, 0.38], [0.50, 0.52, 0.56],
+                        [0.70, 0.50, 0.42], [0.55, 0.60, 0.52]], np.float32)
+    base = np.clip(palette[rng.integers(len(palette))] * rng.uniform(0.8, 1.1), 0, 1)
+    fine = _fbm(rng, h, w, 0.5 / px, 6)
+    img = np.clip(base + 0.10 * fine[..., None], 0, 1).astype(np.float32)
+    if rng.random() < 0.5:   # brick: per-brick tone, offset rows, dark mortar
+        bh, bw = 0.08, 0.25
+        row = np.floor(Y / bh).astype(np.int64)
+        col = np.floor(X / bw + 0.5 * (row % 2)).astype(np.int64)
+        tone = rng.uniform(-0.12, 0.12, 8192).astype(np.float32)
+        img = img + tone[(row * 131 + col) % 8192][..., None]
+        mortar = (np.mod(Y, bh) < max(px, 0.015)) | (np.mod(X / bw + 0.5 * (row % 2), 1.0) * bw
+                                                        < max(px, 0.015))
+        img[mortar] = img[mortar] * 0.55 + 0.25
+    _blobs(rng, img, 60, (0.05, 0.4), 0.12, px)
+    storey, bay = 2.56, 2.56
+    glass_base = rng.uniform(0.08, 0.25, 3)
+    frame = np.clip(base + rng.uniform(0.1, 0.3), 0, 1)
+    for fy in range(4):
+        y_top = fy * storey
+        ground_floor = fy == 3
+        for fx in range(8):
+            if not ground_floor and rng.random() < 0.12:
+                continue
+            ww = rng.uniform(0.9, 1.6) if not ground_floor else rng.uniform(1.4, 2.3)
+            wh = rng.uniform(1.1, 1.6) if not ground_floor else rng.uniform(1.8, 2.3)
+            x0 = fx * bay + (bay - ww) / 2 + rng.uniform(-0.1, 0.1)
+            y0 = y_top + (storey - wh) / 2 + (0.15 if ground_floor else rng.uniform(-0.1, 0.1))
+            if ground_floor:
+                y0 = y_top + storey - wh - 0.02
+            a, b = (int(x0 / px), int(y0 / px)), (int((x0 + ww) / px), int((y0 + wh) / px))
+            fw = max(1, round(0.08 / px))
+            cv2.rectangle(img, (a[0] - fw, a[1] - fw), (b[0] + fw, b[1] + fw),
+                          tuple(float(c) for c in frame), -1)
+            glass = np.clip(glass_base + rng.uniform(-0.05, 0.1, 3), 0, 1)
+            cv2.rectangle(img, a, b, tuple(float(c) for c in glass), -1)
+            # Reflections and curtains make every window different.
+            sub = img[a[1]:b[1], a[0]:b[0]]
+            if sub.size:
+                _blobs(rng, sub, 3, (0.05, 0.35), 0.25, px)
+                if rng.random() < 0.5:   # mullion
+                    m = sub.shape[1] // 2
+                    sub[:, max(0, m - fw // 2):m + fw // 2 + 1] = frame
+    # Drain pipes and posters.
+    for _ in range(2):
+        x = int(rng.integers(0, w))
+        img[:, x:x + max(1, round(0.1 / px))] = rng.uniform(0.2, 0.6)
+    for _ in range(4):
+        x0, y0 = int(rng.integers(0, w)), int(h - rng.uniform(1.0, 2.4) / px)
+        pw, ph = int(rng.uniform(0.4, 1.0) / px), int(rng.uniform(0.5, 1.2) / px)
+        poster = img[y0:y0 + ph, x0:x0 + pw]
+        poster[...] = rng.uniform(0.1, 0.95, 3)
+        _blobs(rng, poster, 8, (0.03, 0.2), 0.5, px, colour=1.0)
+    return np.clip(img, 0, 1)
+
+
+def car_texture(rng: np.random.Generator, px: float, glass: bool,
+                grey: bool = False) -> np.ndarray:
+    """5.12 m x 2.56 m painted (or glass, or grey metal) panel with stickers, dirt and edges."""
+    w, h = round(5.12 / px), round(2.56 / px)
+    fine = _fbm(rng, h, w, 0.3 / px, 5)
+    if grey:
+        img = np.clip(0.45 + 0.08 * fine[..., None] + np.zeros(3), 0, 1).astype(np.float32)
+        _blobs(rng, img, 30, (0.02, 0.1), 0.3, px)
+    elif glass:
+        col = rng.uniform(0.05, 0.18, 3)
+        img = np.clip(col + 0.06 * fine[..., None], 0, 1).astype(np.float32)
+        _blobs(rng, img, 12, (0.05, 0.4), 0.3, px)     # reflections
+    else:
+        col = rng.uniform(0.1, 0.9, 3)
+        img = np.clip(col + 0.05 * fine[..., None], 0, 1).astype(np.float32)
+        _blobs(rng, img, 25, (0.02, 0.15), 0.35, px, colour=0.5)   # dirt, stickers, lights
+        for _ in range(3):
+            y = int(rng.integers(0, h))
+            img[y:y + max(1, round(0.03 / px))] *= 0.5
+    return img
+
+
+def sky_texture(rng: np.random.Generator, rad: float) -> np.ndarray:
+    """Sky over azimuth [-pi, pi) (columns) and elevation from 1.37 rad (row 0) to -0.2 rad."""
+    w, h = round(2 * np.pi / rad), round(1.57 / rad)
+    el = 1.37 - (np.arange(h) + 0.5) * rad
+    t = np.clip(el / 1.0, 0, 1)[:, None, None]
+    horizon = np.array([0.85, 0.88, 0.92], np.float32)
+    zenith = np.array([0.35, 0.52, 0.85], np.float32)
+    img = (horizon * (1 - t) + zenith * t) * np.ones((1, w, 1), np.float32)
+    clouds = np.clip(_fbm(rng, h, w, 40, 5) * 1.5 + 0.2, 0, 1)[..., None]
+    return np.clip(img * (1 - clouds) + 0.95 * clouds, 0, 1).astype(np.float32)
+
+
+class TextureBank:
+    """All textures in one flat array with mip pyramids; trilinear, wrap-around sampling."""
+
+    def __init__(self) -> None:
+        self._images: list[tuple[list[np.ndarray], float]] = []
+
+    def add(self, img: np.ndarray, texel: float) -> int:
+        """Add an (h, w, 3) float image whose texels are ``texel`` units wide; returns its id."""
+        levels = [img.astype(np.float32)]
+        while min(levels[-1].shape[:2]) >= 8:
+            a = levels[-1]
+            levels.append(cv2.resize(a, (a.shape[1] // 2, a.shape[0] // 2),
+                                     interpolation=cv2.INTER_AREA))
+        self._images.append((levels, texel))
+        return len(self._images) - 1
+
+    def finalize(self) -> None:
+        self.levels = [lv for lv, _ in self._images]
+        self.nlev = np.array([len(lv) for lv in self.levels], np.int64)
+        self.texel = np.array([t for _, t in self._images], np.float32)
+        del self._images
+
+    def sample(self, tex: np.ndarray, u: np.ndarray, v: np.ndarray,
+               footprint: np.ndarray) -> np.ndarray:
+        """Colours (n, 3) of textures ``tex`` (n,) at (u, v) (texture units, u along columns,
+        v along rows), trilinearly filtered for a pixel footprint of ``footprint`` units.
+
+        Pixels are grouped by (texture, mip level) with one radix sort, and each group is
+        sampled with ``cv2.remap`` (bilinear, wrap-around), the fastest bilinear gather here."""
+        n = len(tex)
+        out = np.empty((n, 3), np.float32)
+        if n == 0:
+            return out
+        lev = np.log2(np.maximum(footprint / self.texel[tex], 1e-6))
+        lev = np.clip(lev, 0.0, (self.nlev[tex] - 1).astype(np.float32))
+        l0 = np.floor(lev).astype(np.int16)
+        key = tex.astype(np.int16) * 32 + l0
+        order = np.argsort(key, kind="stable")    # radix sort on int16
+        ks = key[order]
+        cuts = np.concatenate([[0], np.flatnonzero(np.diff(ks)) + 1, [n]])
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            idx = order[a:b]
+            t, l = divmod(int(ks[a]), 32)
+            ui, vi = u[idx], v[idx]
+            res = []
+            for lv in (l, min(l + 1, int(self.nlev[t]) - 1)):
+                img = self.levels[t][lv]
+                scale = float(self.texel[t]) * 2.0 ** lv
+                h, w = img.shape[:2]
+                mx = np.mod(ui / np.float32(scale) - np.float32(0.5), np.float32(w))
+                my = np.mod(vi / np.float32(scale) - np.float32(0.5), np.float32(h))
+                m = len(idx)
+                cols = 4096 if m > 4096 else m
+                rows = -(-m // cols)
+                pad = rows * cols - m
+                if pad:
+                    mx = np.concatenate([mx, np.zeros(pad, np.float32)])
+                    my = np.concatenate([my, np.zeros(pad, np.float32)])
+                r = cv2.remap(img, mx.reshape(rows, cols), my.reshape(rows, cols),
+                              cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+                res.append(r.reshape(-1, 3)[:m])
+            f = (lev[idx] - l)[:, None]
+            out[idx] = res[0] + (res[1] - res[0]) * f
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+# geometry
+# ---------------------------------------------------------------------------------------------
+
+
+def rot_z(a: float | np.ndarray) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    z, o = np.zeros_like(c), np.ones_like(c)
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1),
+                     np.stack([z, z, o], -1)], -2)
+
+
+@dataclass
+class Road:
+    """Centreline sampled every ``ds`` metres of arclength: positions and heading."""
+
+    s: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+
+    def at(self, s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Centreline x, y and heading at arclength ``s`` (linear interpolation, clamped)."""
+        s = np.asarray(s)
+        ds = self.s[1] - self.s[0]
+        j = np.clip((s - self.s[0]) / ds, 0.0, len(self.s) - 1.000001)
+        i = j.astype(np.int64)
+        f = (j - i).astype(s.dtype if s.dtype == np.float32 else np.float64)
+        tab = self._tab32 if s.dtype == np.float32 else self._tab64
+        a, b = tab[i], tab[i + 1]
+        r = a + (b - a) * f[..., None]
+        return r[..., 0], r[..., 1], r[..., 2]
+
+    def __post_init__(self) -> None:
+        self._tab64 = np.stack([self.x, self.y, self.heading], -1)
+        self._tab32 = self._tab64.astype(np.float32)
+
+    def curvilinear(self, px: np.ndarray, py: np.ndarray,
+                    s_hint: float) -> tuple[np.ndarray, np.ndarray]:
+        """Road coordinates (s, d) of ground points, by foot-point iteration from ``s_hint``.
+
+        Each step moves s by the along-track offset; it contracts while |d| x curvature < 1
+        (radii >= 45 m and |d| <= 30 m here), three steps reach << 1 mm near the camera."""
+        cx, cy, th = self.at(np.float32(s_hint))
+        s = np.float32(s_hint) + (px - cx) * np.cos(th) + (py - cy) * np.sin(th)
+        for _ in range(3):
+            cx, cy, th = self.at(s)
+            s = s + (px - cx) * np.cos(th) + (py - cy) * np.sin(th)
+        cx, cy, th = self.at(s)
+        d = -(px - cx) * np.sin(th) + (py - cy) * np.cos(th)
+        return s, d
+
+
+@dataclass
+class Boxes:
+    """Oriented boxes in world coordinates (box frame: x along, y left, z up)."""
+
+    centre: np.ndarray      # (n, 3)
+    rot: np.ndarray         # (n, 3, 3) world_from_box
+    half: np.ndarray        # (n, 3)
+    tex: np.ndarray         # (n,) texture id
+    tex_off: np.ndarray     # (n, 2) texture offsets (m)
+    moving: np.ndarray      # (n,) bool
+
+    @staticmethod
+    def concat(parts: list[Boxes]) -> Boxes:
+        return Boxes(*(np.concatenate([getattr(p, f) for p in parts], 0)
+                       for f in ("centre", "rot", "half", "tex", "tex_off", "moving")))
+
+
+def _car_boxes(x: np.ndarray, y: np.ndarray, heading: np.ndarray, paint: np.ndarray,
+               glass: np.ndarray, tex_off: np.ndarray, moving: bool) -> Boxes:
+    """Two boxes per car (body and cabin) at ground positions (x, y) with ``heading``."""
+    n = len(x)
+    R = rot_z(heading)
+    fwd = R[:, :, 0]
+    body_c = np.stack([x, y, np.full(n, 0.75)], -1)
+    cabin_c = body_c - 0.25 * fwd + np.array([0.0, 0.0, 0.6])
+    centre = np.concatenate([body_c, cabin_c])
+    half = np.concatenate([np.tile([2.1, 0.9, 0.45], (n, 1)), np.tile([1.15, 0.8, 0.3], (n, 1))])
+    return Boxes(centre, np.concatenate([R, R]), half, np.concatenate([paint, glass]),
+                 np.concatenate([tex_off, tex_off[::-1]]), np.full(2 * n, moving))
+
+
+@dataclass
+class MovingCars:
+    s0: np.ndarray
+    speed: np.ndarray       # signed: > 0 drives along +s
+    lane: np.ndarray        # lateral offset d
+    paint: np.ndarray
+    glass: np.ndarray
+    tex_off: np.ndarray
+
+
+@dataclass
+class Scene:
+    road: Road
+    static: Boxes
+    cars: MovingCars
+    bank: TextureBank
+    ground_tex: int
+    sky_tex: int
+    sun: np.ndarray
+    n_static: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.n_static = len(self.static.tex)
+
+    def boxes_at(self, t: float) -> Boxes:
+        c = self.cars
+        s = c.s0 + c.speed * t
+        x, y, th = self.road.at(s)
+        x = x - np.sin(th) * c.lane
+        y = y + np.cos(th) * c.lane
+        th = th + np.where(c.speed < 0, np.pi, 0.0)
+        return Boxes.concat([self.static, _car_boxes(x, y, th, c.paint, c.glass, c.tex_off, True)])
+
+
+def build_scene(rng: np.random.Generator, s_min: float, s_max: float, turns: list[tuple],
+                texel_scale: float, ego_s: np.ndarray, ego_t: np.ndarray) -> Scene:
+    """Random street: road with the given ``turns`` [(centre s, width, curvature)], buildings,
+    poles, parked cars and moving cars (one ahead in the ego lane, oncoming ones)."""
+    ds = 0.25
+    s = np.arange(s_min, s_max + ds, ds)
+    kappa = np.zeros_like(s)
+    for m, wdt, k in turns:
+        kappa += k * np.exp(-(((s - m) / wdt) ** 2))
+    heading0 = rng.uniform(-np.pi, np.pi)
+    heading = heading0 + np.concatenate([[0.0], np.cumsum((kappa[1:] + kappa[:-1]) / 2 * ds)])
+    i0 = np.searchsorted(s, 0.0)
+    heading -= heading[i0] - heading0
+    x = np.concatenate([[0.0], np.cumsum(np.cos((heading[1:] + heading[:-1]) / 2) * ds)])
+    y = np.concatenate([[0.0], np.cumsum(np.sin((heading[1:] + heading[:-1]) / 2) * ds)])
+    x, y = x - x[i0], y - y[i0]
+    road = Road(s, x, y, heading)
+
+    bank = TextureBank()
+    px = 0.025 * texel_scale
+    ground_tex = bank.add(ground_texture(rng, px), px)
+    facades = [bank.add(facade_texture(rng, 0.02 * texel_scale), 0.02 * texel_scale)
+               for _ in range(6)]
+    paints = [bank.add(car_texture(rng, 0.02 * texel_scale, False), 0.02 * texel_scale)
+              for _ in range(6)]
+    glass = [bank.add(car_texture(rng, 0.02 * texel_scale, True), 0.02 * texel_scale)
+             for _ in range(2)]
+    pole_tex = bank.add(car_texture(rng, 0.02 * texel_scale, False, grey=True),
+                        0.02 * texel_scale)
+    sky_rad = 2 * np.pi / 1024 * min(texel_scale, 2.0)
+    sky_tex = bank.add(sky_texture(rng, sky_rad), sky_rad)
+    bank.finalize()
+
+    def place(sv: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        cx, cy, th = road.at(sv)
+        return cx - np.sin(th) * d, cy + np.cos(th) * d, th
+
+    parts = []
+    # Buildings along both sides, oriented with the road at their middle.
+    for side in (-1.0, 1.0):
+        cur = s_min
+        bs, bd, bh = [], [], []
+        while cur < s_max:
+            width = rng.uniform(6.0, 18.0)
+            bs.append(cur + width / 2)
+            setback = rng.uniform(8.5, 11.0)
+            depth = rng.uniform(8.0, 14.0)
+            bd.append((side * (setback + depth / 2), width / 2, depth / 2))
+            bh.append(rng.uniform(6.0, 18.0) / 2)
+            cur += width + (0.0 if rng.random() < 0.5 else rng.uniform(1.0, 6.0))
+        bs = np.array(bs)
+        bd = np.array(bd)
+        hgt = np.array(bh)
+        bx, by, th = place(bs, bd[:, 0])
+        n = len(bs)
+        parts.append(Boxes(np.stack([bx, by, hgt], -1), rot_z(th),
+                           np.stack([bd[:, 1], bd[:, 2], hgt], -1),
+                           rng.choice(facades, n), rng.uniform(0, 20, (n, 2)), np.zeros(n, bool)))
+        # Street poles (lamps / signs) on the pavement.
+        ps = np.arange(s_min, s_max, 1.0)[::1]
+        ps = ps[rng.random(len(ps)) < 1.0 / 18.0]
+        px_, py_, pth = place(ps, np.full(len(ps), side * 6.6))
+        n = len(ps)
+        parts.append(Boxes(np.stack([px_, py_, np.full(n, 2.5)], -1), rot_z(pth),
+                           np.tile([0.09, 0.09, 2.5], (n, 1)), np.full(n, pole_tex),
+                           rng.uniform(0, 5, (n, 2)), np.zeros(n, bool)))
+        # Parked cars in the parking lane.
+        cs, cur = [], s_min
+        while cur < s_max:
+            if rng.random() < 0.6:
+                cs.append(cur + rng.uniform(-0.3, 0.3))
+            cur += rng.uniform(5.5, 7.5)
+        cs = np.array(cs)
+        n = len(cs)
+        cx, cy, cth = place(cs, side * rng.uniform(4.6, 4.9, n))
+        cth = cth + rng.normal(0, 0.03, n) + (np.pi if side > 0 else 0.0) * (rng.random(n) < 0.5)
+        parts.append(_car_boxes(cx, cy, cth, rng.choice(paints, n), rng.choice(glass, n),
+                                rng.uniform(0, 5, (n, 2)), False))
+    static = Boxes.concat(parts)
+
+    # Moving cars: one or two ahead in the ego lane (kept >= 9 m ahead at all times) and
+    # oncoming cars in the other lane.
+    duration = max(float(ego_t[-1] - ego_t[0]), 1e-3)
+    mean_v = float(ego_s[-1] - ego_s[0]) / duration
+    s0, v, lane = [], [], []
+    ahead = ego_s[0] + rng.uniform(12.0, 22.0)
+    need = np.max((ego_s[1:] + 9.0 - ahead) / np.maximum(ego_t[1:] - ego_t[0], 1e-3)) \
+        if len(ego_s) > 1 else mean_v
+    s0.append(ahead)
+    v.append(max(need, mean_v) + rng.uniform(0.3, 1.5))
+    lane.append(-1.75)
+    s0.append(ahead + rng.uniform(25.0, 40.0))
+    v.append(v[0] + rng.uniform(0.0, 1.0))
+    lane.append(-1.75)
+    span = ego_s[-1] - ego_s[0] + 140.0
+    for k in range(max(2, int(span / 45.0))):
+        s0.append(ego_s[0] + 25.0 + k * 45.0 + rng.uniform(0, 20.0) + 10.0 * duration)
+        v.append(-rng.uniform(7.0, 12.0))
+        lane.append(1.75 + rng.uniform(-0.2, 0.2))
+    n = len(s0)
+    cars = MovingCars(np.array(s0), np.array(v), np.array(lane), rng.choice(paints, n),
+                      rng.choice(glass, n), rng.uniform(0, 5, (n, 2)))
+    az = rng.uniform(-np.pi, np.pi)
+    sun = np.array([np.cos(0.6) * np.cos(az), np.cos(0.6) * np.sin(az), np.sin(0.6)])
+    return Scene(road, static, cars, bank, ground_tex, sky_tex, sun)
+
+
+# ---------------------------------------------------------------------------------------------
+# ray casting
+# ---------------------------------------------------------------------------------------------
+
+_EPS = np.float32(1e-9)
+
+
+def _slab(o: np.ndarray, d: list[np.ndarray], half: np.ndarray) -> np.ndarray:
+    """Entry parameter of rays ``o + t d`` (box frame) into an axis-aligned box; inf if none.
+
+    Rays starting inside a box do not hit it (the camera is never inside geometry)."""
+    tn = tf = None
+    for k in range(3):
+        dk = d[k]
+        # A zero component would give 0 * inf = nan; nudging it keeps the slab test exact
+        # for every ray that is not parallel to within 1e-9.
+        inv = np.float32(1.0) / np.where(np.abs(dk) < _EPS, _EPS, dk)
+        a = (np.float32(-half[k] - o[k])) * inv
+        b = (np.float32(half[k] - o[k])) * inv
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        tn = lo if tn is None else np.maximum(tn, lo)
+        tf = hi if tf is None else np.minimum(tf, hi)
+    return np.where((tn <= tf) & (tn > 1e-3), tn, np.float32(np.inf))
+
+
+def _box_corners(b: Boxes) -> np.ndarray:
+    signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+    return b.centre[:, None, :] + np.einsum("nij,nkj->nki", b.rot, signs[None] * b.half[:, None])
+
+
+def _surface(scene: Scene, boxes: Boxes, ids: np.ndarray, p: np.ndarray, dirs: np.ndarray,
+             dist: np.ndarray, pix_angle: float, s_hint: float) -> tuple[np.ndarray, np.ndarray]:
+    """Albedo (n, 3) and Lambert factor n.L (n,) of ground (id -1) and box (id >= 0) hits.
+
+    ``p`` (n, 3) are float32 world points, ``dirs`` unit ray directions, ``dist`` the range; the
+    texture footprint is ``dist * pix_angle / |cos(incidence)|`` with the obliquity capped at 3
+    (isotropic mip-mapping would blur grazing road texture away entirely otherwise)."""
+    n = len(ids)
+    tex = np.empty(n, np.int64)
+    u = np.empty(n, np.float32)
+    v = np.empty(n, np.float32)
+    cos = np.empty(n, np.float32)
+    ndl = np.empty(n, np.float32)
+    order = np.argsort(ids.astype(np.int16), kind="stable")
+    ks = ids[order]
+    cuts = np.concatenate([[0], np.flatnonzero(np.diff(ks)) + 1, [n]])
+    sun = scene.sun.astype(np.float32)
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        idx = order[a:b]
+        k = int(ks[a])
+        if k == -1:   # ground: texture in road coordinates
+            s, d = scene.road.curvilinear(p[idx, 0], p[idx, 1], s_hint)
+            tex[idx] = scene.ground_tex
+            u[idx] = s
+            v[idx] = np.float32(12.8) - d
+            cos[idx] = np.abs(dirs[idx, 2])
+            ndl[idx] = sun[2]
+            continue
+        R = boxes.rot[k].astype(np.float32)
+        half = boxes.half[k].astype(np.float32)
+        loc = (p[idx] - boxes.centre[k].astype(np.float32)) @ R
+        axis = np.argmax(np.abs(loc) / half, axis=1)
+        r = np.arange(len(idx))
+        sign = np.sign(loc[r, axis])
+        normal = R.T[axis] * sign[:, None]
+        # Face coordinates (m): along / across for the sides, height measured from the ground
+        # so that the bottom row of a facade tile sits on the street.
+        uu = np.where(axis == 0, loc[:, 1] + half[1], loc[:, 0] + half[0])
+        hgt = loc[:, 2] + np.float32(boxes.centre[k, 2])
+        vv = np.where(axis == 2, loc[:, 1] + half[1] + np.float32(boxes.tex_off[k, 1]), -hgt)
+        tex[idx] = boxes.tex[k]
+        u[idx] = uu + np.float32(boxes.tex_off[k, 0])
+        v[idx] = vv
+        cos[idx] = np.abs(np.einsum("ni,ni->n", normal, dirs[idx]))
+        ndl[idx] = normal @ sun
+    foot = dist * np.float32(pix_angle) / np.maximum(cos, np.float32(1 / 3))
+    albedo = scene.bank.sample(tex, u, v, foot)
+    return albedo, np.maximum(ndl, 0.0)
+
+
+AMBIENT, DIFFUSE = 0.55, 0.6
+
+
+def render_view(scene: Scene, t: float, T_w_c: np.ndarray, K: np.ndarray, H: int, W: int,
+                s_hint: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Render a pinhole view (x right, y down, z forward) at time ``t``.
+
+    Returns radiance (H, W, 3) float32, depth (H, W) float32 = camera z of the first hit (0 for
+    sky) and a bool mask of pixels that see a moving car."""
+    R = T_w_c[:3, :3].astype(np.float32)
+    o = T_w_c[:3, 3]
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    xn = ((np.arange(W) - cx) / fx).astype(np.float32)
+    yn = ((np.arange(H) - cy) / fy).astype(np.float32)
+    # Ray directions with camera z = 1, so the ray parameter is the depth z.
+    dw = [R[k, 0] * xn[None, :] + (R[k, 1] * yn[:, None] + R[k, 2]) for k in range(3)]
+    with np.errstate(divide="ignore"):
+        tg = np.where(dw[2] < -1e-6, np.float32(-o[2]) / dw[2], np.float32(np.inf))
+    zbuf = tg.astype(np.float32)
+    ids = np.where(np.isfinite(zbuf), -1, -2).astype(np.int32)
+
+    boxes = scene.boxes_at(t)
+    near = np.linalg.norm(boxes.centre - o, axis=1) < 220.0
+    corners = _box_corners(boxes)
+    edges = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
+    for i in np.nonzero(near)[0]:
+        pc = (corners[i] - o) @ T_w_c[:3, :3]         # camera frame, (8, 3)
+        z = pc[:, 2]
+        if (z < 0.05).all():
+            continue
+        pts = [pc[z >= 0.05]]
+        for a, b in edges:   # clip the box against the near plane for a tight screen rectangle
+            if (z[a] < 0.05) != (z[b] < 0.05):
+                w_ = (0.05 - z[a]) / (z[b] - z[a])
+                pts.append((pc[a] + w_ * (pc[b] - pc[a]))[None])
+        q = np.concatenate(pts)
+        u = fx * q[:, 0] / q[:, 2] + cx
+        v = fy * q[:, 1] / q[:, 2] + cy
+        x0, x1 = max(0, int(np.floor(u.min()))), min(W, int(np.ceil(u.max())) + 1)
+        y0, y1 = max(0, int(np.floor(v.min()))), min(H, int(np.ceil(v.max())) + 1)
+        if x0 >= x1 or y0 >= y1:
+            continue
+        Rb = boxes.rot[i]
+        M = (Rb.T @ T_w_c[:3, :3]).astype(np.float32)
+        ol = Rb.T @ (o - boxes.centre[i])
+        dl = [M[k, 0] * xn[None, x0:x1] + (M[k, 1] * yn[y0:y1, None] + M[k, 2]) for k in range(3)]
+        th = _slab(ol, dl, boxes.half[i])
+        sub = zbuf[y0:y1, x0:x1]
+        upd = th < sub
+        sub[upd] = th[upd]
+        ids[y0:y1, x0:x1][upd] = i
+
+    radiance = np.empty((H, W, 3), np.float32)
+    flat = ids.ravel()
+    dirs = np.stack([d.ravel() for d in dw], 1)
+    hit = np.flatnonzero(flat >= -1)
+    zf = zbuf.ravel()
+    dh = dirs[hit]
+    norm = np.sqrt(np.einsum("ni,ni->n", dh, dh))
+    p = o.astype(np.float32) + dh * zf[hit, None]
+    alb, ndl = _surface(scene, boxes, flat[hit], p, dh / norm[:, None], zf[hit] * norm,
+                        1.0 / fx, s_hint)
+    rad = radiance.reshape(-1, 3)
+    rad[hit] = alb * (AMBIENT + DIFFUSE * ndl)[:, None]
+    sky = np.flatnonzero(flat == -2)
+    if len(sky):
+        us = dirs[sky]
+        us = us / np.linalg.norm(us, axis=1, keepdims=True)
+        az = np.arctan2(us[:, 1], us[:, 0]) + np.float32(np.pi)
+        el = np.arcsin(np.clip(us[:, 2], -1, 1))
+        rad[sky] = 1.15 * scene.bank.sample(np.full(len(sky), scene.sky_tex),
+                                            az.astype(np.float32), (1.37 - el).astype(np.float32),
+                                            np.full(len(sky), 1.0 / fx, np.float32))
+    depth = np.where(ids >= -1, zbuf, 0.0).astype(np.float32)
+    moving = np.zeros(H * W, bool)
+    mb = flat >= 0
+    moving[mb] = boxes.moving[flat[mb]]
+    return radiance, depth, moving.reshape(H, W)
+
+
+def cast_lidar(scene: Scene, t: float, T_w_v: np.ndarray, elevation: np.ndarray,
+               n_azimuth: int, max_range: float, s_hint: float) -> np.ndarray:
+    """Simulate a spinning multi-beam LiDAR: returns (n, 4) float32 rows (x, y, z, reflectance)
+    in the sensor frame (x forward, y left, z up), one return per beam and azimuth step."""
+    Rv = T_w_v[:3, :3]
+    o = T_w_v[:3, 3]
+    az = -np.pi + (np.arange(n_azimuth) + 0.5) * (2 * np.pi / n_azimuth)
+    ce, se = np.cos(elevation)[:, None], np.sin(elevation)[:, None]
+    ca, sa = np.cos(az)[None, :], np.sin(az)[None, :]
+    dv = [(ce * ca).astype(np.float32), (ce * sa).astype(np.float32),
+          (se * np.ones_like(ca)).astype(np.float32)]
+    R32 = Rv.astype(np.float32)
+    dw = [R32[k, 0] * dv[0] + R32[k, 1] * dv[1] + R32[k, 2] * dv[2] for k in range(3)]
+    with np.errstate(divide="ignore"):
+        zbuf = np.where(dw[2] < -1e-6, np.float32(-o[2]) / dw[2], np.float32(np.inf))
+    zbuf = zbuf.astype(np.float32)
+    ids = np.where(np.isfinite(zbuf), -1, -2).astype(np.int32)
+    boxes = scene.boxes_at(t)
+    corners = _box_corners(boxes)
+    rel = boxes.centre - o
+    radius = np.linalg.norm(boxes.half, axis=1)
+    cand = np.nonzero(np.linalg.norm(rel, axis=1) - radius < max_range)[0]
+    step = 2 * np.pi / n_azimuth
+    for i in cand:
+        pv = (corners[i] - o) @ Rv                     # sensor frame
+        cv_ = (boxes.centre[i] - o) @ Rv
+        if np.hypot(cv_[0], cv_[1]) <= np.hypot(boxes.half[i, 0], boxes.half[i, 1]) + 0.1:
+            cols = slice(None)
+        else:
+            a_c = np.arctan2(cv_[1], cv_[0])
+            da = np.angle(np.exp(1j * (np.arctan2(pv[:, 1], pv[:, 0]) - a_c)))
+            j0 = int(np.floor((a_c + da.min() + np.pi) / step)) - 1
+            j1 = int(np.ceil((a_c + da.max() + np.pi) / step)) + 1
+            cols = np.arange(j0, j1 + 1) % n_azimuth
+        Rb = boxes.rot[i]
+        M = (Rb.T @ Rv).astype(np.float32)
+        ol = Rb.T @ (o - boxes.centre[i])
+        d0, d1, d2 = dv[0][:, cols], dv[1][:, cols], dv[2][:, cols]
+        dl = [M[k, 0] * d0 + M[k, 1] * d1 + M[k, 2] * d2 for k in range(3)]
+        th = _slab(ol, dl, boxes.half[i])
+        sub = zbuf[:, cols]
+        ids_sub = ids[:, cols]
+        upd = th < sub
+        sub[upd] = th[upd]
+        ids_sub[upd] = i
+        zbuf[:, cols] = sub
+        ids[:, cols] = ids_sub
+    ok = (ids >= -1) & (zbuf < max_range)
+    r = zbuf[ok]
+    pts_v = np.stack([d[ok] * r for d in dv], 1)
+    unit_w = np.stack([d[ok] for d in dw], 1)
+    p = (o + unit_w * r[:, None]).astype(np.float32)
+    alb, _ = _surface(scene, boxes, ids[ok], p, unit_w, r, 0.003, s_hint)
+    refl = np.clip(alb @ np.array([0.3, 0.5, 0.2], np.float32), 0, 1)
+    return np.concatenate([pts_v, refl[:, None]], 1).astype(np.float32)
+
+
+def camera_response(radiance: np.ndarray, gain: float, vignette: np.ndarray,
+                    noise: np.ndarray | None) -> np.ndarray:
+    """Exposure ``gain``, vignetting (H, W), sensor noise, clipping -> uint8 (H, W, 3)."""
+    img = radiance * (gain * vignette)[..., None]
+    if noise is not None:
+        img += noise
+    return (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
