@@ -55,11 +55,37 @@ def read_split(path: str | os.PathLike) -> list[tuple[str, str, str]]:
     return out
 
 
-def ground_truth(raw: str | os.PathLike, drive: str, frame: str, cam: str, kind: str) -> np.ndarray:
-    """The ground-truth depth ``(H0, W0)`` of one raw frame (0 where there is no measurement)."""
+def default_gt_dir(raw: str | os.PathLike) -> Path | None:
+    """The synthetic generator's dense ground truth next to its raw root (``<root>/gt``)."""
+    d = Path(raw).resolve().parent / "gt"
+    return d if d.is_dir() else None
+
+
+def ground_truth(
+    raw: str | os.PathLike,
+    drive: str,
+    frame: str,
+    cam: str,
+    kind: str = "auto",
+    gt_dir: str | os.PathLike | None = None,
+) -> np.ndarray:
+    """The ground-truth depth ``(H0, W0)`` float64 of one raw frame (0 = no measurement).
+
+    ``dense``: ``<gt_dir>/<drive>/<frame>.npz`` (key ``depth``, camera-z, written by
+    :mod:`examples.kitti.synthetic` for camera 02); ``velodyne``: the velodyne scan projected by
+    the reference protocol (:mod:`examples.kitti.formats`); ``auto``: dense if the file exists.
+    """
+    dense = None
+    if gt_dir is not None and cam == "02":
+        dense = Path(gt_dir) / Path(drive).name / f"{frame}.npz"
+    if kind == "dense" or (kind == "auto" and dense is not None and dense.is_file()):
+        if dense is None or not dense.is_file():
+            raise FileNotFoundError(f"gt: no dense ground truth for {drive} {frame} ({dense})")
+        with np.load(dense) as z:
+            return z["depth"].astype(np.float64)
     from examples.kitti import formats
 
-    return formats.ground_truth_depth(raw, drive, frame, cam, kind)
+    return np.asarray(formats.velodyne_depth_map(raw, drive, frame, cam), dtype=np.float64)
 
 
 @torch.no_grad()
@@ -117,7 +143,7 @@ def depth_grid(
         # Inverse depth with one shared range per row, so the two maps compare directly.
         scale = np.median(gt[valid]) / max(np.median(preds[i]), 1e-9) if valid.any() else 1.0
         inv_pred = 1.0 / np.maximum(preds[i] * scale, 1e-3)
-        vmax = np.percentile(inv_pred, 95)
+        vmax = np.percentile(1.0 / gt[valid], 95) if valid.any() else np.percentile(inv_pred, 95)
         inv_gt = np.where(valid, 1.0 / np.maximum(gt, 1e-3), np.nan)
         axes[i, 0].imshow(np.clip(images[i], 0, 1))
         axes[i, 1].imshow(inv_pred, cmap="magma", vmin=0, vmax=vmax)
@@ -140,6 +166,7 @@ def evaluate(
     split: str,
     out: str | None,
     gt: str = "auto",
+    gt_dir: str | None = None,
     device: str | None = None,
     batch_size: int = 8,
     quiet: bool = False,
@@ -150,6 +177,7 @@ def evaluate(
     dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
     model, ckpt = load_checkpoint(checkpoint, dev)
     size = tuple(ckpt["image_size"])
+    gt_dir = gt_dir or default_gt_dir(raw)
     entries = read_split(split)
     if not entries:
         raise ValueError(f"split: {split} lists no frame")
@@ -163,7 +191,7 @@ def evaluate(
         part = entries[s : s + chunk]
         preds, images, sec = predict_depths(model, paths[s : s + chunk], size, dev, batch_size)  # type: ignore[arg-type]
         seconds += sec * len(part)
-        gts = [ground_truth(raw, d, f, c, gt) for d, f, c in part]
+        gts = [ground_truth(raw, d, f, c, gt, gt_dir) for d, f, c in part]
         for name, cap in CAPS.items():
             res = evaluate_depth(gts, preds, cap=cap)
             for k, v in res.per_image.items():
@@ -184,6 +212,7 @@ def evaluate(
     results["frames"] = len(entries)
     results["ms_per_frame"] = 1000.0 * sec
     results["device"] = str(dev)
+    results["gt"] = gt if gt != "auto" else ("dense" if gt_dir else "velodyne")
     if out:
         os.makedirs(out, exist_ok=True)
         png = os.path.join(out, "depth_grid.png")
@@ -220,11 +249,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--raw", required=True, help="KITTI raw root (<date>/<drive>/...)")
     p.add_argument("--split", required=True, help="Eigen-format test list (eigen_test_files.txt)")
     p.add_argument("--gt", default="auto", choices=("auto", "velodyne", "dense"))
+    p.add_argument("--gt-dir", default=None, help="dense GT folder (default: <raw>/../gt)")
     p.add_argument("--out", default=None, help="directory for depth_metrics.json and the grid")
     p.add_argument("--device", default=None)
     p.add_argument("--batch-size", type=int, default=8)
     a = p.parse_args(argv)
-    return evaluate(a.checkpoint, a.raw, a.split, a.out, a.gt, a.device, a.batch_size)
+    return evaluate(a.checkpoint, a.raw, a.split, a.out, a.gt, a.gt_dir, a.device, a.batch_size)
 
 
 if __name__ == "__main__":

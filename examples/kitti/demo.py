@@ -1,0 +1,348 @@
+"""The demo: baseline against the paper's full objective, end to end, on the CPU.
+
+    python -m examples.kitti.demo [--out outputs/demo]
+
+1. generates a synthetic KITTI-format data set (:mod:`examples.kitti.synthetic`: a street with
+   moving cars and exposure changes, raw + odometry layouts, splits, dense GT) unless present;
+2. prepares the training drive (:mod:`examples.kitti.prepare`: resized frames, SIFT matches);
+3. trains the ``baseline`` row and the full objective (``mask`` row: every term, the composite
+   mask in the final quarter of the steps) with the same networks (ResNet-18 depth net, pose
+   CNN), seed and data order, as two ``examples.kitti.train`` processes side by side;
+4. evaluates both: depth on the test drive's Eigen-format split (dense ground truth, caps 80 m /
+   50 m / none) and pose on odometry sequence 09 (snippet ATE with 3 and 5 frames, Sim(3) APE of
+   the chained trajectory);
+5. prints one side-by-side table and writes ``results.md``, ``results.json`` and the plots
+   ``demo_depth.png``, ``demo_trajectory.png``, ``demo_training.png`` under ``--out``.
+
+Everything is deterministic given ``--seed``; re-running reuses the data and the finished runs
+(delete ``--out`` to start over). The numbers are whatever a few hundred CPU steps give: a
+smoke-scale comparison, not the paper's KITTI result.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from examples.kitti import evaluate_depth as ed
+from examples.kitti import evaluate_pose as ep
+
+__all__ = ["main"]
+
+LABELS = {"baseline": "baseline", "mask": "full objective"}
+
+
+def _log(msg: str, t0: float) -> None:
+    print(f"[demo {time.perf_counter() - t0:6.1f} s] {msg}", flush=True)
+
+
+def _data(args: argparse.Namespace, t0: float) -> dict[str, Path]:
+    root = Path(args.out) / "data"
+    paths = {
+        "raw": root / "raw",
+        "train_split": root / "splits" / "eigen_zhou" / "train_files.txt",
+        "test_split": root / "splits" / "eigen" / "test_files.txt",
+        "odometry": root / "odometry",
+        "gt": root / "gt",
+    }
+    if not all(p.exists() for p in paths.values()):
+        from examples.kitti.synthetic import generate
+
+        _log(f"generating synthetic KITTI ({args.frames} + {args.test_frames} frames, "
+             f"{args.gen_size[0]}x{args.gen_size[1]}) in {root}", t0)
+        generate(root, frames=args.frames, test_frames=args.test_frames, seed=args.seed,
+                 size=tuple(args.gen_size), workers=args.jobs, lidar_azimuths=512)
+    else:
+        _log(f"reusing synthetic KITTI in {root}", t0)
+    return paths
+
+
+def _prepare(args: argparse.Namespace, data: dict[str, Path], t0: float) -> Path:
+    from examples.kitti.prepare import prepare, raw_snippets
+
+    dump = Path(args.out) / "dump"
+    snippets = raw_snippets(data["raw"], data["train_split"])
+    _log(f"preparing {len(snippets)} training snippets at {args.size[0]}x{args.size[1]} "
+         f"(resize + SIFT matches) in {dump}", t0)
+    meta = prepare(snippets, dump, height=args.size[0], width=args.size[1], workers=args.jobs,
+                   quiet=True)
+    _log(f"  {meta['snippets']} snippets, matches/pair mean "
+         f"{np.round(meta['matches_per_pair_mean'], 1).tolist()}", t0)
+    return dump
+
+
+def _train(args: argparse.Namespace, dump: Path, t0: float) -> dict[str, Path]:
+    runs = {c: Path(args.out) / "runs" / c for c in args.configs}
+    threads = max(1, (os.cpu_count() or 2) // max(1, min(args.jobs, len(runs))))
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads)}
+    procs: dict[str, tuple[subprocess.Popen, Any]] = {}
+    pending = list(runs)
+    _log(f"training {', '.join(runs)}: {args.steps} steps each, batch {args.batch_size}, "
+         f"ResNet-{args.resnet}, {min(args.jobs, len(runs))} at a time x {threads} thread(s)", t0)
+    last_print = 0.0
+    while pending or procs:
+        while pending and len(procs) < max(1, args.jobs):
+            c = pending.pop(0)
+            runs[c].mkdir(parents=True, exist_ok=True)
+            cmd = [sys.executable, "-m", "examples.kitti.train", "--data", str(dump),
+                   "--config", c, "--out", str(runs[c]), "--steps", str(args.steps),
+                   "--batch-size", str(args.batch_size), "--resnet", str(args.resnet),
+                   "--seed", str(args.seed), "--workers", "0", "--ckpt-every", "50",
+                   "--image-every", "100", "--no-progress", "--resume"]
+            log = open(runs[c] / "train.log", "w")  # noqa: SIM115 (closed when it ends)
+            procs[c] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log)
+        for c, (p, log) in list(procs.items()):
+            if p.poll() is not None:
+                log.close()
+                del procs[c]
+                if p.returncode != 0:
+                    tail = (runs[c] / "train.log").read_text()[-2000:]
+                    raise RuntimeError(f"training {c} failed (exit {p.returncode}):\n{tail}")
+        now = time.perf_counter()
+        if now - last_print > 15 or not (pending or procs):
+            last_print = now
+            done = []
+            for c in runs:
+                h = runs[c] / "history.jsonl"
+                n = sum(1 for _ in open(h)) if h.exists() else 0
+                done.append(f"{c} {n}/{args.steps}")
+            _log("  " + ", ".join(done), t0)
+        time.sleep(1.0)
+    return runs
+
+
+def _history(run: Path) -> list[dict]:
+    return [json.loads(ln) for ln in (run / "history.jsonl").read_text().splitlines() if ln]
+
+
+def _table(results: dict[str, dict], configs: Sequence[str]) -> str:
+    cols = [LABELS.get(c, c) for c in configs]
+    w = max(16, *(len(c) + 2 for c in cols))
+    any_run = results[configs[0]]
+    n_depth = any_run["depth"]["frames"]
+    n_pose = any_run["pose"]["ate3_count"]
+
+    def row(name: str, values: list[str]) -> str:
+        return f"| {name:<38} | " + " | ".join(f"{v:>{w}}" for v in values) + " |"
+
+    lines = [row("", cols), "|" + "-" * 40 + "|" + "|".join(["-" * (w + 2)] * len(cols)) + "|"]
+    for cap in ("cap 80 m", "cap 50 m"):
+        for k, lower in (("abs_rel", 1), ("sq_rel", 1), ("rmse", 1), ("rmse_log", 1),
+                         ("a1", 0), ("a2", 0), ("a3", 0)):
+            if cap == "cap 50 m" and k not in ("abs_rel", "rmse", "a1"):
+                continue
+            arrow = "↓" if lower else "↑"
+            vals = [f"{results[c]['depth'][cap][k]:.4f}" for c in configs]
+            lines.append(row(f"depth {k} {arrow} ({cap}, {n_depth} fr.)", vals))
+    for n in (3, 5):
+        key = f"ate{n}"
+        if f"{key}_mean" in any_run["pose"]:
+            r = {c: results[c]["pose"] for c in configs}
+            vals = [f"{r[c][key + '_mean']:.4f} ± {r[c][key + '_std']:.4f}" for c in configs]
+            lines.append(row(f"snippet ATE {n}-frame ↓ (seq 09, m)", vals))
+    lines.append(row(f"APE median ↓ (Sim(3), {n_pose + 2} fr., m)",
+                     [f"{results[c]['pose']['ape']['median']:.3f}" for c in configs]))
+    lines.append(row("final training loss (total)",
+                     [f"{results[c]['train']['last_total']:.4f}" for c in configs]))
+    lines.append(row("training s/step (wall clock, this run)",
+                     [f"{results[c]['train']['seconds_per_step']:.2f}" for c in configs]))
+    return "\n".join(lines)
+
+
+def _plots(args: argparse.Namespace, data: dict[str, Path], runs: dict[str, Path],
+           results: dict[str, dict], out: Path) -> list[Path]:
+    import cv2
+    import matplotlib
+    import torch
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from examples.kitti.train import load_checkpoint
+
+    dev = torch.device("cpu")
+    entries = ed.read_split(data["test_split"])
+    n = len(entries)
+    picks = [entries[i] for i in sorted({0, n // 2, n - 1})]
+    paths = [data["raw"] / d / f"image_{c}" / "data" / f"{f}.png" for d, f, c in picks]
+    gts = [ed.ground_truth(data["raw"], d, f, c, "dense", data["gt"]) for d, f, c in picks]
+    preds, traj = {}, {}
+    for c in runs:
+        model, ckpt = load_checkpoint(str(runs[c] / "checkpoint.pt"), dev)
+        size = tuple(ckpt["image_size"])
+        preds[c], images, _ = ed.predict_depths(model, paths, size, dev)
+        seq = data["odometry"] / "sequences" / "09" / "image_2"
+        frames = sorted(seq.glob("*.png"))
+        T_w = ep.read_odometry_poses(data["odometry"] / "poses" / "09.txt")[: len(frames)]
+        T_12, T_32, _ = ep.predict_sequence(model, frames, size, dev)
+        traj[c] = ep.evaluate_sequence(T_12, T_32, T_w)["_trajectory"]
+    written = []
+
+    # Depth: image | one column per run | ground truth, inverse depth on the GT's scale.
+    h, w = images[0].shape[:2]
+    cols = 2 + len(runs)
+    fig, axes = plt.subplots(len(paths), cols, figsize=(cols * 3.0, len(paths) * 3.0 * h / w + 0.7),
+                             dpi=120, squeeze=False)
+    for i in range(len(paths)):
+        gt = cv2.resize(gts[i], (w, h), interpolation=cv2.INTER_NEAREST)
+        valid = gt > 0
+        vmax = np.percentile(1.0 / gt[valid], 95)
+        axes[i, 0].imshow(np.clip(images[i], 0, 1))
+        for j, c in enumerate(runs, start=1):
+            p = preds[c][i]
+            p = p * np.median(gt[valid]) / np.median(p[valid])  # median scaling, as evaluated
+            axes[i, j].imshow(1.0 / np.maximum(p, 1e-3), cmap="magma", vmin=0, vmax=vmax)
+        axes[i, -1].imshow(np.where(valid, 1.0 / np.maximum(gt, 1e-3), np.nan), cmap="magma",
+                           vmin=0, vmax=vmax, interpolation="nearest")
+    titles = ["test image"] + [
+        f"{LABELS.get(c, c)} (abs_rel {results[c]['depth']['cap 80 m']['abs_rel']:.3f})"
+        for c in runs] + ["ground truth (sky: none)"]
+    for j, t in enumerate(titles):
+        axes[0, j].set_title(t, fontsize=8)
+    for a in axes.ravel():
+        a.set_xticks([])
+        a.set_yticks([])
+    fig.suptitle("inverse depth, median-scaled to the ground truth", fontsize=9)
+    fig.tight_layout()
+    written.append(out / "demo_depth.png")
+    fig.savefig(written[-1])
+    plt.close(fig)
+
+    # Trajectory: top view of sequence 09, each estimate Sim(3)-aligned to the ground truth.
+    fig, ax = plt.subplots(figsize=(5.5, 5.0), dpi=120)
+    any_traj = next(iter(traj.values()))
+    ax.plot(any_traj["gt"][:, 0], any_traj["gt"][:, 2], color="0.2", lw=2.0, label="ground truth")
+    for c, color in zip(runs, ("tab:orange", "tab:blue", "tab:green"), strict=False):
+        a = traj[c]["aligned"]
+        med = results[c]["pose"]["ape"]["median"]
+        ax.plot(a[:, 0], a[:, 2], "o-", ms=2.5, lw=1.0, color=color,
+                label=f"{LABELS.get(c, c)} (APE median {med:.2f} m)")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("z [m] (forward)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(fontsize=8)
+    ax.set_title("sequence 09 (synthetic), chained 3-view poses, Sim(3)-aligned", fontsize=9)
+    fig.tight_layout()
+    written.append(out / "demo_trajectory.png")
+    fig.savefig(written[-1])
+    plt.close(fig)
+
+    # Training curves: the photometric + SSIM part (comparable across runs) and the total.
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.3), dpi=120)
+    for c, color in zip(runs, ("tab:orange", "tab:blue", "tab:green"), strict=False):
+        hist = _history(runs[c])
+        steps = np.array([r["step"] for r in hist])
+        photo = np.array([0.15 * r["photometric"] + 0.85 * r["ssim"] for r in hist])
+        total = np.array([r["total"] for r in hist])
+        k = max(1, len(hist) // 20)
+        smooth = np.ones(k) / k
+        for ax, y in zip(axes, (photo, total), strict=True):
+            ax.plot(steps, y, color=color, alpha=0.25, lw=0.8)
+            ax.plot(steps[k - 1:], np.convolve(y, smooth, "valid"), color=color,
+                    label=LABELS.get(c, c))
+        if "refine" in {r["stage"] for r in hist}:
+            first = next(r["step"] for r in hist if r["stage"] == "refine")
+            for ax in axes:
+                ax.axvline(first, color=color, ls=":", lw=1.0)
+    axes[0].set_title("0.15 L1 + 0.85 SSIM (photometric part)", fontsize=9)
+    axes[1].set_title("total loss (dotted: composite mask on)", fontsize=9)
+    for ax in axes:
+        ax.set_xlabel("step")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    written.append(out / "demo_training.png")
+    fig.savefig(written[-1])
+    plt.close(fig)
+    return written
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    p = argparse.ArgumentParser(
+        prog="python -m examples.kitti.demo",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--out", default="outputs/demo")
+    p.add_argument("--frames", type=int, default=160, help="frames of the training drive")
+    p.add_argument("--test-frames", type=int, default=40, help="frames of the test drive")
+    p.add_argument("--gen-size", type=int, nargs=2, default=(96, 320), metavar=("H", "W"),
+                   help="rendered image size")
+    p.add_argument("--size", type=int, nargs=2, default=(64, 208), metavar=("H", "W"),
+                   help="training resolution")
+    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--batch-size", type=int, default=2)
+    p.add_argument("--resnet", type=int, default=18, choices=(18, 34, 50))
+    p.add_argument("--configs", nargs="+", default=["baseline", "mask"])
+    p.add_argument("--jobs", type=int, default=2, help="training processes at a time")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--docs-img", default=None, help="also copy the plots into this folder")
+    args = p.parse_args(argv)
+    t0 = time.perf_counter()
+    cpu0 = os.times()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    data = _data(args, t0)
+    dump = _prepare(args, data, t0)
+    t_train = time.perf_counter()
+    runs = _train(args, dump, t0)
+    t_train = time.perf_counter() - t_train
+
+    _log("evaluating depth (test split, dense GT) and pose (sequence 09)", t0)
+    results: dict[str, dict] = {}
+    for c, run in runs.items():
+        ckpt = str(run / "checkpoint.pt")
+        depth = ed.evaluate(ckpt, str(data["raw"]), str(data["test_split"]), str(run / "eval"),
+                            gt="dense", gt_dir=str(data["gt"]), quiet=True)
+        pose = ep.evaluate(ckpt, str(data["odometry"]), ["09"], str(run / "eval"), quiet=True)
+        summary = json.loads((run / "summary.json").read_text())
+        hist = _history(run)
+        results[c] = {
+            "depth": depth,
+            "pose": pose["09"],
+            "train": {
+                "steps": summary["step"],
+                "seconds_per_step": summary["seconds_per_step"],
+                "skipped_nonfinite": summary["skipped_nonfinite"],
+                "last_total": float(np.mean([r["total"] for r in hist[-20:]])),
+            },
+        }
+    table = _table(results, list(runs))
+    plots = _plots(args, data, runs, results, out)
+    wall = time.perf_counter() - t0
+    cpu1 = os.times()
+    cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system) + (
+        cpu1.children_user - cpu0.children_user) + (cpu1.children_system - cpu0.children_system)
+    setting = (f"synthetic KITTI: {args.frames} training frames, test drive {args.test_frames} "
+               f"frames; {args.size[0]}x{args.size[1]}, ResNet-{args.resnet}, batch "
+               f"{args.batch_size}, {args.steps} steps per run, seed {args.seed}")
+    timing = (f"demo wall time {wall:.0f} s (training {t_train:.0f} s), CPU time {cpu:.0f} s, "
+              f"{os.cpu_count()} cores")
+    print()
+    print(setting)
+    print(table)
+    print(timing)
+    (out / "results.md").write_text(f"{setting}\n\n{table}\n\n{timing}\n")
+    with open(out / "results.json", "w") as f:
+        json.dump({"setting": setting, "wall_s": wall, "cpu_s": cpu, "train_wall_s": t_train,
+                   "results": results}, f, indent=2, default=float)
+    if args.docs_img:
+        os.makedirs(args.docs_img, exist_ok=True)
+        for pth in plots:
+            shutil.copy(pth, Path(args.docs_img) / pth.name)
+    print("plots: " + ", ".join(str(pth) for pth in plots))
+    return {"results": results, "table": table, "wall_s": wall, "cpu_s": cpu}
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
