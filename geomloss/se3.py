@@ -231,7 +231,7 @@ def so3_log(R: torch.Tensor) -> torch.Tensor:
       :math:`\pm 1`);
     * small angles (:math:`\|s\|^2` below a dtype-dependent switch, :math:`c > 0`):
       :math:`\theta/\sin\theta` as the series of :math:`\arcsin(y)/y` in :math:`\|s\|^2`;
-    * near and at :math:`\pi` (:math:`c < -1/2`): the axis is the normalised column of the
+    * near and at :math:`\pi` (:math:`c \le -1/2`): the axis is the normalised column of the
       symmetric part :math:`(R + R^\top)/2 - cI = (1-c)\, n n^\top` with the largest diagonal
       entry (pytorch3d / Sophus), its sign chosen so that :math:`n \cdot s \ge 0`, and
       :math:`\theta = \operatorname{atan2}(n \cdot s, c)`. At exactly :math:`\pi` both
