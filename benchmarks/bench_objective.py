@@ -1,0 +1,123 @@
+"""Benchmark: forward+backward of the paper's full objective against the baseline objective and
+against the depth network that produces its input.
+
+* ``baseline``: photometric + SSIM + smoothness (``ABLATIONS["baseline"]``).
+* ``full``: every term and the composite mask (``ABLATIONS["mask"]``, the paper's method).
+* ``full_no_mask``: every term, no composite mask (the first training stage).
+* ``resnet18``: forward+backward of a ResNet-18 encoder–decoder depth network
+  (``examples.kitti.models.DepthNet(18, num_scales=1)``) on the same three frames.
+
+B = 4 snippets of 3 frames, 3×128×416, one scale, float32, 100 matches per pair; gradients with
+respect to the depths and the pose vectors. All cases run interleaved in one process (the
+machine's speed drifts by tens of per cent) and the medians of many runs are compared.
+
+Run: ``python benchmarks/bench_objective.py [repeats] [--device cuda]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+
+from geomloss.objective import ABLATIONS, snippet_losses
+from geomloss.se3 import pose_vec_to_matrix
+
+B, H, W, N = 4, 128, 416, 100
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # for examples.kitti.models
+
+
+def _inputs(device: torch.device) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(0)
+    images = torch.rand(B, 3, 3, H, W, generator=g)
+    depths = 5 + 20 * torch.rand(B, 3, 1, H, W, generator=g)
+    vec = 0.01 * torch.randn(B, 2, 6, generator=g)
+    vec[..., 2] += 0.5
+    K = torch.tensor([[0.58 * W, 0, (W - 1) / 2], [0, 1.92 * H, (H - 1) / 2], [0, 0, 1.0]])
+    matches = torch.rand(B, 2, N, 4, generator=g) * torch.tensor([W - 1.0, H - 1.0] * 2)
+    valid = torch.rand(B, 2, N, generator=g) > 0.2
+    out = dict(images=images, depths=depths, vec=vec, K=K.expand(B, 3, 3), matches=matches,
+               valid=valid)
+    return {k: v.to(device) for k, v in out.items()}
+
+
+def _objective_step(name: str, x: dict[str, torch.Tensor]) -> Callable[[], None]:
+    config = ABLATIONS[name]
+
+    def step() -> None:
+        depths = x["depths"].detach().requires_grad_()
+        vec = x["vec"].detach().requires_grad_()
+        T = pose_vec_to_matrix(vec)
+        terms = snippet_losses(config, x["images"], depths, T[:, 0], T[:, 1], x["K"],
+                               x["matches"], x["valid"])
+        terms["total"].backward()
+
+    return step
+
+
+def _network_step(x: dict[str, torch.Tensor], device: torch.device) -> Callable[[], None]:
+    from examples.kitti.models import DepthNet
+
+    net = DepthNet(18, num_scales=1).to(device)
+    frames = x["images"].flatten(0, 1)
+
+    def step() -> None:
+        net.zero_grad(set_to_none=True)
+        depth = net(frames)[0]
+        depth.mean().backward()
+
+    return step
+
+
+def run(repeats: int = 20, device: str = "cpu") -> dict[str, float]:
+    """Median seconds per forward+backward of each case, interleaved."""
+    dev = torch.device(device)
+    x = _inputs(dev)
+    cases = {
+        "baseline": _objective_step("baseline", x),
+        "full_no_mask": _objective_step("multiview", x),
+        "full": _objective_step("mask", x),
+        "resnet18": _network_step(x, dev),
+    }
+    sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
+    for fn in cases.values():  # warm-up
+        fn()
+        fn()
+    times: dict[str, list[float]] = {k: [] for k in cases}
+    for _ in range(repeats):
+        for name, fn in cases.items():
+            sync()
+            t0 = time.perf_counter()
+            fn()
+            sync()
+            times[name].append(time.perf_counter() - t0)
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("repeats", nargs="?", type=int, default=20)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    med = run(args.repeats, args.device)
+    print(f"objective forward+backward, B={B} x 3 frames, 3x{H}x{W}, 1 scale, {N} matches/pair, "
+          f"{args.device}, {torch.get_num_threads()} threads, median of {args.repeats}")
+    for name, t in med.items():
+        print(f"  {name:<14} {1e3 * t:8.1f} ms")
+    r1 = med["full"] / med["baseline"]
+    r2 = med["full"] / med["resnet18"]
+    ok1, ok2 = "OK" if r1 <= 2.0 else "MISSED", "OK" if r2 <= 0.25 else "MISSED"
+    print(f"  full / baseline         = {r1:.2f}x   (target <= 2.0x)  {ok1}")
+    print(f"  full / resnet18 fwd+bwd = {r2:.2f}x   (target <= 0.25x) {ok2}")
+    print(f"  full_no_mask / baseline = {med['full_no_mask'] / med['baseline']:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
