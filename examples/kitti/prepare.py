@@ -44,10 +44,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import torch
 
 from examples.kitti.matches import Features, MatchConfig, detect, match_errors, snippet_matches
-from geomloss.pinhole import scale_intrinsics
 
 __all__ = [
     "EIGEN_TEST_DRIVES",
@@ -122,6 +120,11 @@ def scale_intrinsics_np(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
         >>> scale_intrinsics_np(K, 0.5, 0.5)[0].round(3).tolist()
         [350.0, 0.0, 310.0]
     """
+    # Imported here: the worker processes import this module and never need torch.
+    import torch
+
+    from geomloss.pinhole import scale_intrinsics
+
     K64 = torch.as_tensor(np.asarray(K, np.float64))
     return scale_intrinsics(K64, float(sx), float(sy)).numpy()
 
@@ -331,6 +334,7 @@ def _worker_init() -> None:
 
 
 def _run(fn, jobs: list, workers: int, desc: str, quiet: bool) -> list:
+    """``fn`` over ``jobs`` with a progress bar, in ``workers`` processes (in-process if <= 1)."""
     from tqdm import tqdm
 
     bar = tqdm(total=len(jobs), desc=desc, disable=quiet, file=sys.stderr, dynamic_ncols=True)
@@ -420,14 +424,17 @@ def prepare(
 
     t0 = time.perf_counter()
     jobs = [(p, str(out / seq / f"{stem}.png"), height, width) for (seq, stem), p in frames.items()]
-    res = _run(_resize_job, jobs, workers, "resize", quiet)
+    # Existing outputs are skipped here already, so a complete re-run starts no process at all.
+    todo = [j for j in jobs if not os.path.exists(j[1])]
+    res = _run(_resize_job, todo, workers, "resize", quiet)
     resized = sum(r[1] for r in res)
     timings["resize"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     cfg = asdict(config)
     mjobs = [(str(out / s.seq), s.frames, cfg, diagnostics) for s in snippets]
-    res = _run(_match_job, mjobs, workers, "matches", quiet)
+    todo = [j for j in mjobs if not (Path(j[0]) / "matches" / f"{j[1][1]}.npz").exists()]
+    res = _run(_match_job, todo, workers, "matches", quiet)
     matched = sum(r[1] for r in res)
     timings["matches"] = time.perf_counter() - t0
 
