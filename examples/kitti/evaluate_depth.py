@@ -82,7 +82,8 @@ def ground_truth(
         if dense is None or not dense.is_file():
             raise FileNotFoundError(f"gt: no dense ground truth for {drive} {frame} ({dense})")
         with np.load(dense) as z:
-            return z["depth"].astype(np.float64)
+            depth = z["depth"].astype(np.float64)
+        return np.where(np.isfinite(depth), depth, 0.0)  # float16 overflows (far) = no GT
     from examples.kitti import formats
 
     return np.asarray(formats.velodyne_depth_map(raw, drive, frame, cam), dtype=np.float64)

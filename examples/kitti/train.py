@@ -394,7 +394,7 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
             os.remove(history_path)  # a fresh run replaces an old history
         elif step > 0:
             _truncate_history(history_path, step)
-        history = open(history_path, "a")  # noqa: SIM115 (closed below)
+        history = open(history_path, "a", buffering=1)  # noqa: SIM115 (line-buffered; closed below)
         if not args.no_progress:
             from tqdm import tqdm
 
