@@ -130,7 +130,7 @@ def test_match_errors_detect_outliers_on_the_epipolar_line() -> None:
 
 
 @pytest.fixture(scope="module")
-def synth(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+def synth(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, object]:
     synthetic = pytest.importorskip("examples.kitti.synthetic")
     tmp = tmp_path_factory.mktemp("synth")
     data = synthetic.generate(tmp / "kitti", frames=7, test_frames=3, size=(H, W), seed=0,
@@ -140,18 +140,18 @@ def synth(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     # drive is 2011_09_26_drive_0002, one of them).
     summary = P.main(["--raw", str(data.raw_root), "--out", str(out), "--workers", "1",
                       "--quiet", "--synthetic-gt", str(data.gt_dir), "--report"])
-    return out, summary
+    return out, summary, data
 
 
-def test_synthetic_dump(synth: tuple[Path, dict]) -> None:
-    out, summary = synth
+def test_synthetic_dump(synth: tuple[Path, dict, object]) -> None:
+    out, summary, _ = synth
     lines = (out / "snippets.txt").read_text().splitlines()
     assert len(lines) == 5 and all(ln.startswith("2011_09_26_drive_0001_sync_02 ") for ln in lines)
     report = json.loads((out / "report.json").read_text())
     assert report == summary["report"] and report["snippets"] == 5
 
 
-def test_synthetic_epipolar_median_below_1px(synth: tuple[Path, dict]) -> None:
+def test_synthetic_epipolar_median_below_1px(synth: tuple[Path, dict, object]) -> None:
     report = synth[1]["report"]
     print("\nmedian symmetric epipolar distance (px) under the true pose:",
           {k: round(report[k]["epipolar_median_px"], 3) for k in P.STAGES})
@@ -160,7 +160,7 @@ def test_synthetic_epipolar_median_below_1px(synth: tuple[Path, dict]) -> None:
     assert report["selected"]["per_pair_min"] >= 50
 
 
-def test_synthetic_three_view_removes_wrong_matches(synth: tuple[Path, dict]) -> None:
+def test_synthetic_three_view_removes_wrong_matches(synth: tuple[Path, dict, object]) -> None:
     report = synth[1]["report"]
     wrong = {k: report[k]["wrong_static_fraction"] for k in P.STAGES}
     print("\nwrong-match fraction on the static scene (re-projection > 2 px):", wrong)
@@ -168,7 +168,7 @@ def test_synthetic_three_view_removes_wrong_matches(synth: tuple[Path, dict]) ->
     assert wrong["confirmed"] < wrong["ransac"]
 
 
-def test_synthetic_moving_cars_reported(synth: tuple[Path, dict]) -> None:
+def test_synthetic_moving_cars_reported(synth: tuple[Path, dict, object]) -> None:
     report = synth[1]["report"]
     moving = {k: (report[k]["moving_fraction"], report[k]["moving_count"],
                   report[k]["moving_survival"]) for k in P.STAGES}
@@ -178,10 +178,10 @@ def test_synthetic_moving_cars_reported(synth: tuple[Path, dict]) -> None:
         assert 0.0 <= report[k]["moving_survival"] <= 1.0
 
 
-def test_synthetic_dataset_items_and_flip(synth: tuple[Path, dict]) -> None:
+def test_synthetic_dataset_items_and_flip(synth: tuple[Path, dict, object]) -> None:
     from geomloss.epipolar import symmetric_epipolar_distance
 
-    out, _ = synth
+    out, _, _ = synth
     plain = SnippetDataset(out, augment=False)
     item = plain[2]
     assert item["depth_gt"].shape == (1, H, W) and item["depth_gt"].dtype == torch.float32
@@ -202,3 +202,23 @@ def test_synthetic_dataset_items_and_flip(synth: tuple[Path, dict]) -> None:
     # The flip maps the geometry exactly: the same distances, match for match.
     assert torch.allclose(a, b, atol=1e-3)
     assert torch.equal(flipped["depth_gt"], item["depth_gt"].flip(-1))
+
+
+def test_evaluation_dump_with_velodyne_gt(synth: tuple[Path, dict, object], tmp_path: Path) -> None:
+    # The Eigen-format test split of the generator's test drive, with the velodyne GT depth of
+    # each target: the split is taken as given (no Eigen exclusion), GT lands in the items.
+    _, _, data = synth
+    out = tmp_path / "test_dump"
+    s = P.main(["--raw", str(data.raw_root), "--split", str(data.test_split), "--out", str(out),
+                "--workers", "1", "--quiet", "--velodyne-gt"])
+    assert s["snippets"] == 1
+    item = SnippetDataset(out, augment=False)[0]
+    assert item["seq"] == "2011_09_26_drive_0002_sync_02" and "moving_gt" not in item
+    velo = item["depth_gt"][0].numpy()
+    with np.load(data.gt_frame(data.test_drive, 1)) as g:
+        dense = g["depth"].astype(np.float32)
+    both = (velo > 0) & (dense > 0)
+    assert both.sum() > 100
+    # velodyne-x depth ~ camera z (the velodyne sits ~0.27 m behind the camera, KITTI-like).
+    rel = np.abs(velo[both] - dense[both]) / dense[both]
+    assert np.median(rel) < 0.1

@@ -51,7 +51,12 @@ def make_fake_raw(root: Path, drives=((1, 6), (2, 5)), size=(256, 832), static=F
     date = root / "2011_09_26"
     date.mkdir(parents=True, exist_ok=True)
     lines = ["calib_time: 09-Jan-2012 13:57:47", "corner_dist: 9.950000e-02"]
-    lines.append("P_rect_02: " + " ".join(f"{v:.6e}" for v in P_RECT_02.ravel()))
+    for c in range(4):
+        P = P_RECT_02.copy()
+        P[0, 3] = -387.57 * (c - 2)  # any baseline: only camera 02's 3x3 block is used
+        lines.append(f"S_rect_0{c}: {size[1]:.6e} {size[0]:.6e}")
+        lines.append(f"R_rect_0{c}: " + " ".join(f"{v:.6e}" for v in np.eye(3).ravel()))
+        lines.append(f"P_rect_0{c}: " + " ".join(f"{v:.6e}" for v in P.ravel()))
     (date / "calib_cam_to_cam.txt").write_text("\n".join(lines) + "\n")
     for d, n in drives:
         img_dir = date / f"2011_09_26_drive_{d:04d}_sync" / "image_02" / "data"
@@ -67,6 +72,7 @@ def make_fake_odometry(root: Path, n: int = 5, size=(256, 832)) -> Path:
     P2 = P_RECT_02
     (seq / "calib.txt").write_text(
         "".join(f"P{i}: " + " ".join(f"{v:.6e}" for v in P2.ravel()) + "\n" for i in range(4))
+        + "Tr: " + " ".join(f"{v:.6e}" for v in np.eye(4)[:3].ravel()) + "\n"
     )
     for i, img in enumerate(frames_panning(n, *size, seed=9)):
         cv2.imwrite(str(seq / "image_2" / f"{i:06d}.png"), img)
@@ -216,7 +222,7 @@ def test_bad_inputs(tmp_path: Path) -> None:
         P.drives_in_split(tmp_path / "missing.txt")
     calib = tmp_path / "calib_cam_to_cam.txt"
     calib.write_text("P_rect_02: 1 2 3\n")
-    with pytest.raises(ValueError, match="P_rect_02"):
+    with pytest.raises(ValueError, match="calib_cam_to_cam.txt"):
         P.camera_matrix(str(calib), "02")
     with pytest.raises(ValueError, match="ransac"):
         MatchConfig(ransac="nope")

@@ -21,7 +21,8 @@ matches (:mod:`examples.kitti.matches`). The dump layout (also in docs/kitti_pre
         poses.txt                    (odometry with poses/XX.txt, or --synthetic-gt)
                                      "<frame> <12 numbers>": camera-to-world, row-major 3x4
         gt/<target>.npz              (--synthetic-gt, camera 02) depth (H0,W0) float32 camera-z,
-                                     0 = none; moving (H0,W0) bool; original resolution
+                                     0 = none; moving (H0,W0) bool; original resolution;
+                                     (--velodyne-gt) depth (H0,W0) float32 from the velodyne scan
       report.json                    (--report) per-stage match statistics against the GT
 
 ``matches[0]`` pairs the target with the previous frame, ``matches[1]`` with the next frame, rows
@@ -45,6 +46,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from examples.kitti import formats as F
 from examples.kitti.matches import Features, MatchConfig, detect, match_errors, snippet_matches
 
 __all__ = [
@@ -56,6 +58,7 @@ __all__ = [
     "prepare",
     "match_report",
     "copy_synthetic_gt",
+    "write_velodyne_gt",
     "main",
 ]
 
@@ -91,18 +94,7 @@ def drive_name(path_or_name: str) -> str:
 
 def drives_in_split(path: str | os.PathLike) -> set[str]:
     """The drive names (``<date>_drive_XXXX``) that an Eigen-format split file mentions."""
-    return {drive_name(line) for line in _split_lines(path)}
-
-
-def _split_lines(path: str | os.PathLike) -> list[str]:
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"split file {p} does not exist")
-    lines = [ln for ln in p.read_text().splitlines() if ln.strip()]
-    for i, ln in enumerate(lines, 1):
-        if len(ln.split()) < 2:
-            raise ValueError(f"{p}:{i}: expected '<date>/<drive> <frame> [l|r]', got {ln!r}")
-    return lines
+    return {drive_name(e.folder) for e in F.read_split(path)}
 
 
 # ----------------------------------------------------------------------------- intrinsics / calib
@@ -129,30 +121,15 @@ def scale_intrinsics_np(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
     return scale_intrinsics(K64, float(sx), float(sy)).numpy()
 
 
-def _read_key_values(path: Path) -> dict[str, np.ndarray]:
-    """``key: v1 v2 ...`` lines (KITTI calibration files) -> float arrays; non-numeric skipped."""
-    if not path.is_file():
-        raise FileNotFoundError(f"calibration file {path} does not exist")
-    out: dict[str, np.ndarray] = {}
-    for ln in path.read_text().splitlines():
-        if ":" not in ln:
-            continue
-        key, value = ln.split(":", 1)
-        try:
-            out[key.strip()] = np.array([float(v) for v in value.split()])
-        except ValueError:
-            continue  # calib_time: 09-Jan-2012 ...
-    return out
-
-
 def camera_matrix(calib: str, cam: str) -> np.ndarray:
-    """Left 3x3 block of the rectified projection matrix of camera ``cam`` (full resolution)."""
-    path = Path(calib)
-    values = _read_key_values(path)
-    key = f"P_rect_{cam}" if path.name == "calib_cam_to_cam.txt" else f"P{cam}"
-    if key not in values or values[key].size != 12:
-        raise ValueError(f"{path}: expected a line '{key}: <12 numbers>'")
-    return values[key].reshape(3, 4)[:, :3]
+    """Left 3x3 block of the rectified projection matrix of camera ``cam`` (full resolution).
+
+    ``calib`` is a raw ``calib_cam_to_cam.txt`` (``P_rect_0X``) or an odometry ``calib.txt``
+    (``PX``), read with :mod:`examples.kitti.formats`.
+    """
+    if Path(calib).name == "calib_cam_to_cam.txt":
+        return F.read_calib_cam_to_cam(calib).intrinsics(int(cam))
+    return F.read_odometry_calib(calib).P[int(cam)][:, :3].copy()
 
 
 # ----------------------------------------------------------------------------- snippet lists
@@ -194,11 +171,8 @@ def raw_snippets(
     excluded = {drive_name(d) for d in exclude}
     wanted: dict[tuple[str, str], list[str]] = {}
     if split is not None:
-        for ln in _split_lines(split):
-            parts = ln.split()
-            side = parts[2] if len(parts) > 2 else "l"
-            cam = {"l": "02", "r": "03"}.get(side, side)
-            wanted.setdefault((parts[0], cam), []).append(f"{int(parts[1]):010d}")
+        for e in F.read_split(split):
+            wanted.setdefault((e.folder, f"{e.camera:02d}"), []).append(f"{e.frame:010d}")
     else:
         for date in sorted(p for p in root.iterdir() if p.is_dir()):
             for drive in sorted(p for p in date.glob("*_drive_*_sync") if p.is_dir()):
@@ -242,14 +216,7 @@ def odometry_snippets(
 def _odometry_poses(root: Path, seq: str) -> np.ndarray | None:
     """``poses/XX.txt`` as (F, 4, 4) camera-to-world, or None when absent."""
     path = root / "poses" / f"{int(seq):02d}.txt"
-    if not path.is_file():
-        return None
-    rows = np.loadtxt(path, ndmin=2)
-    if rows.shape[1] != 12:
-        raise ValueError(f"{path}: expected 12 numbers a line, got {rows.shape[1]}")
-    T = np.tile(np.eye(4), (len(rows), 1, 1))
-    T[:, :3, :] = rows.reshape(-1, 3, 4)
-    return T
+    return F.read_odometry_poses(path) if path.is_file() else None
 
 
 # ----------------------------------------------------------------------------- workers
@@ -570,6 +537,36 @@ def match_report(dump: str | os.PathLike, threshold: float = 2.0) -> dict:
     return report
 
 
+def _velodyne_job(job: tuple[str, str, str, str, str]) -> bool:
+    raw_root, folder, frame, cam, dst = job
+    if os.path.exists(dst):
+        return False
+    depth = F.velodyne_depth_map(raw_root, folder, frame, cam).astype(np.float32)
+    tmp = dst[: -len(".npz")] + ".tmp.npz"
+    np.savez_compressed(tmp, depth=depth)
+    os.replace(tmp, dst)
+    return True
+
+
+def write_velodyne_gt(dump: str | os.PathLike, raw_root: str | os.PathLike,
+                      snippets: Sequence[Snippet], workers: int = 1, quiet: bool = False) -> int:
+    """Write ``<seq>/gt/<target>.npz`` (``depth`` (H0, W0) float32, 0 = no point) for raw targets.
+
+    The depth is :func:`examples.kitti.formats.velodyne_depth_map` (DESIGN §5.1: velodyne-x
+    depth, smallest depth per pixel) at the original resolution, for evaluation dumps (e.g. the
+    Eigen test split). Existing files are kept. Returns the number of files written.
+    """
+    jobs = []
+    for s in snippets:
+        dst = Path(dump) / s.seq / "gt" / f"{s.frames[1]}.npz"
+        if dst.exists():
+            continue
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        folder = str(Path(s.paths[1]).parents[2].relative_to(raw_root))  # <date>/<drive>
+        jobs.append((str(raw_root), folder, s.frames[1], s.cam, str(dst)))
+    return sum(_run(_velodyne_job, jobs, workers, "velodyne gt", quiet))
+
+
 def copy_synthetic_gt(dump: str | os.PathLike, gt_dir: str | os.PathLike,
                       snippets: Sequence[Snippet]) -> int:
     """Copy the synthetic generator's truth for ``snippets`` into the dump; returns files written.
@@ -643,6 +640,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     p.add_argument("--synthetic-gt", metavar="GT_DIR",
                    help="the synthetic generator's gt/ directory: copy poses, GT depth and "
                         "moving masks into the dump (raw layout)")
+    p.add_argument("--velodyne-gt", action="store_true",
+                   help="store the velodyne GT depth of each raw target (evaluation dumps)")
     p.add_argument("--report", action="store_true",
                    help="judge the matches with the dump's GT and print it (implies "
                         "--diagnostics; writes report.json)")
@@ -676,7 +675,15 @@ def main(argv: Sequence[str] | None = None) -> dict:
         f"{summary['matches_per_pair_min']}; time resize {t['resize']:.1f}s "
         f"matches {t['matches']:.1f}s"
     )
+    if a.velodyne_gt:
+        if not a.raw:
+            p.error("--velodyne-gt needs --raw")
+        t0 = time.perf_counter()
+        write_velodyne_gt(a.out, a.raw, snippets, a.workers, a.quiet)
+        summary["timings_s"]["velodyne_gt"] = time.perf_counter() - t0
     if a.synthetic_gt:
+        if a.velodyne_gt:
+            p.error("--synthetic-gt and --velodyne-gt both write <seq>/gt/; choose one")
         t0 = time.perf_counter()
         copy_synthetic_gt(a.out, a.synthetic_gt, snippets)
         summary["timings_s"]["synthetic_gt"] = time.perf_counter() - t0
