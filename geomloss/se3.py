@@ -115,14 +115,15 @@ def _vinv_coefficient(sw: _Switch) -> torch.Tensor:
 
 def _planes(x: torch.Tensor, event_dims: int) -> tuple[torch.Tensor, ...]:
     """The entries of the last ``event_dims`` dims of ``x`` as contiguous (...,) tensors."""
-    flat = x.reshape(x.shape[: x.dim() - event_dims] + (-1,))
+    batch, event = x.shape[: x.dim() - event_dims], x.shape[x.dim() - event_dims :]
+    flat = x.reshape(batch + (event.numel(),))
     return flat.movedim(-1, 0).contiguous().unbind(0)
 
 
 def _interleave(entries: tuple[torch.Tensor, ...], event_shape: tuple[int, ...]) -> torch.Tensor:
     """Inverse of _planes: (...,) entries -> contiguous (..., *event_shape)."""
     batch = entries[0].shape
-    out = torch.stack(entries, dim=0).reshape(len(entries), -1).t().contiguous()
+    out = torch.stack(entries, dim=0).reshape(len(entries), entries[0].numel()).t().contiguous()
     return out.reshape(batch + event_shape)
 
 
@@ -178,7 +179,9 @@ def _so3_exp_entries(
     )  # fmt: skip
 
 
-def _pose_from_entries(R: Entries, tx: torch.Tensor, ty: torch.Tensor, tz: torch.Tensor):
+def _pose_from_entries(
+    R: Entries, tx: torch.Tensor, ty: torch.Tensor, tz: torch.Tensor
+) -> torch.Tensor:
     """(..., 4, 4) [[R, t], [0, 0, 0, 1]] from 9 rotation entries (row-major) and t."""
     o = torch.zeros_like(tx)
     one = torch.ones_like(tx)

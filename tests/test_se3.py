@@ -480,6 +480,26 @@ def test_triplet_pose(dtype, seed, shape):
         assert (paper - T_31).abs().max() > 1e-3
 
 
+def test_empty_batches_and_strided_inputs():
+    # Empty batches keep their shapes.
+    assert se3.se3_exp(torch.zeros(0, 6)).shape == (0, 4, 4)
+    assert se3.se3_log(torch.zeros(2, 0, 4, 4)).shape == (2, 0, 6)
+    assert se3.so3_log(torch.zeros(0, 3, 3)).shape == (0, 3)
+    assert se3.pose_vec_to_matrix(torch.zeros(0, 6), "euler").shape == (0, 4, 4)
+    assert se3.transform_points(torch.eye(4), torch.zeros(0, 3)).shape == (0, 3)
+    # Non-contiguous (transposed, expanded) inputs give the same, contiguous, outputs.
+    g = torch.Generator().manual_seed(1)
+    xi = torch.randn(6, 5, dtype=torch.float64, generator=g).t()
+    assert not xi.is_contiguous()
+    T = se3.se3_exp(xi)
+    assert T.is_contiguous()
+    torch.testing.assert_close(T, se3.se3_exp(xi.contiguous()), rtol=0, atol=0)
+    Tt = T.transpose(0, 1).contiguous().transpose(0, 1)  # same values, other strides
+    torch.testing.assert_close(se3.se3_log(Tt), se3.se3_log(T), rtol=0, atol=0)
+    w = torch.randn(3, dtype=torch.float64, generator=g).expand(4, 3)
+    torch.testing.assert_close(se3.so3_exp(w), se3.so3_exp(w.contiguous()), rtol=0, atol=0)
+
+
 # --------------------------------------------------------------------------------------------
 # Gradients of the SE(3) ops at the singular points
 # --------------------------------------------------------------------------------------------
