@@ -8,10 +8,15 @@ float32 and float64.
 Numerical care (in the style of pytorch3d): every coefficient with a removable singularity
 (``sin t / t``, ``(1 - cos t) / t**2``, ``(t - sin t) / t**3``, the ``V^-1`` coefficient) is a
 Taylor series below a dtype-dependent switch, and the closed form is evaluated on a *substituted*
-harmless input where the series is selected ("double-where"), so no ``torch.where`` branch ever
-sees ``0/0``, ``sqrt(0)`` or ``acos(+-1)`` and no NaN reaches a gradient. The rotation angle of
+harmless input where the series is selected ("double-where"), so no branch ever sees ``0/0``,
+``sqrt(0)`` or ``acos(+-1)`` and no NaN reaches a gradient. (Branches are selected by float-mask
+multiplication, ``a * m + b * (1 - m)``, exact for finite branches and cheaper than
+``torch.where``; ``torch.where`` would need the same substitutions.) The rotation angle of
 ``so3_log`` is ``atan2(sin, cos)``, never ``acos``; near and at ``pi`` the axis comes from the
 symmetric part of ``R`` (the pytorch3d / Sophus column method). See docs/geometry_se3.md.
+
+Speed: every map is computed entry by entry on contiguous ``(...,)`` planes with one transposing
+copy in and out, no Python loops over the batch and no host synchronisation.
 """
 
 from __future__ import annotations
@@ -21,7 +26,6 @@ import torch
 from geomloss._checks import check_choice, check_tensor
 
 __all__ = [
-    "hat",
     "so3_exp",
     "so3_log",
     "se3_exp",
@@ -130,27 +134,6 @@ def _interleave(entries: tuple[torch.Tensor, ...], event_shape: tuple[int, ...])
 # --------------------------------------------------------------------------------------------
 # SO(3)
 # --------------------------------------------------------------------------------------------
-
-
-def hat(v: torch.Tensor) -> torch.Tensor:
-    r"""Skew-symmetric matrix :math:`[v]_\times` with :math:`[v]_\times u = v \times u`.
-
-    Args:
-        v: vectors ``(..., 3)``.
-
-    Returns:
-        ``(..., 3, 3)`` matrices ``[[0, -z, y], [z, 0, -x], [-y, x, 0]]``.
-
-    Example:
-        >>> hat(torch.tensor([1.0, 2.0, 3.0]))
-        tensor([[ 0., -3.,  2.],
-                [ 3.,  0., -1.],
-                [-2.,  1.,  0.]])
-    """
-    check_tensor(v, "v", ("...", 3))
-    x, y, z = v.unbind(-1)
-    o = torch.zeros_like(x)
-    return torch.stack((o, -z, y, z, o, -x, -y, x, o), dim=-1).reshape(v.shape + (3,))
 
 
 Entries = tuple[torch.Tensor, ...]

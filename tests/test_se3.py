@@ -151,10 +151,7 @@ def test_so3_properties(dtype, seed, shape, regime):
     torch.testing.assert_close(se3.so3_exp(w_back), R, **tol)
 
 
-def test_so3_exp_hat_and_known_values():
-    v = torch.tensor([1.0, -2.0, 0.5], dtype=torch.float64)
-    u = torch.tensor([0.3, 0.1, -0.7], dtype=torch.float64)
-    torch.testing.assert_close(se3.hat(v) @ u, torch.linalg.cross(v, u))
+def test_so3_known_values():
     R = se3.so3_exp(torch.tensor([0.0, 0.0, PI / 2], dtype=torch.float64))
     want = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
     torch.testing.assert_close(R, want)
@@ -242,8 +239,6 @@ def test_so3_bad_inputs():
         se3.so3_log(torch.zeros(3, 4))
     with pytest.raises(TypeError, match="R"):
         se3.so3_log(np.eye(3))
-    with pytest.raises(ValueError, match="v: expected shape"):
-        se3.hat(torch.zeros(2))
 
 
 # --------------------------------------------------------------------------------------------
