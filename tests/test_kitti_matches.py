@@ -222,3 +222,16 @@ def test_evaluation_dump_with_velodyne_gt(synth: tuple[Path, dict, object], tmp_
     # velodyne-x depth ~ camera z (the velodyne sits ~0.27 m behind the camera, KITTI-like).
     rel = np.abs(velo[both] - dense[both]) / dense[both]
     assert np.median(rel) < 0.1
+
+
+def test_static_filter_by_oxts_speed(synth: tuple[Path, dict, object], tmp_path: Path) -> None:
+    import shutil
+
+    out, _, data = synth
+    dump = tmp_path / "dump"
+    shutil.copytree(out, dump)  # everything exists: only the index is rebuilt
+    args = ["--raw", str(data.raw_root), "--out", str(dump), "--workers", "1", "--quiet"]
+    s = P.main(args + ["--static-speed", "0.5"])
+    assert s["static_removed"] == 0 and s["snippets"] == 5 and s["matches_computed"] == 0
+    s = P.main(args + ["--static-speed", "1000"])  # nothing drives at 1000 m/s
+    assert s["static_removed"] == 5 and (dump / "snippets.txt").read_text() == ""

@@ -324,6 +324,14 @@ def _run(fn, jobs: list, workers: int, desc: str, quiet: bool) -> list:
 # ----------------------------------------------------------------------------- driver
 
 
+def _speed(s: Snippet, threshold: float) -> float:
+    """Ground speed (m/s) of a raw target frame from its oxts packet; ``inf`` when not asked."""
+    if threshold <= 0 or Path(s.calib).name != "calib_cam_to_cam.txt":
+        return float("inf")
+    packet = F.read_oxts(Path(s.paths[1]).parents[2] / "oxts" / "data" / f"{s.frames[1]}.txt")
+    return float(np.hypot(packet.vf, packet.vl))
+
+
 def prepare(
     snippets: Sequence[Snippet],
     out: str | os.PathLike,
@@ -333,6 +341,7 @@ def prepare(
     config: MatchConfig | None = None,
     workers: int = 1,
     static_threshold: float = 0.0,
+    static_speed: float = 0.0,
     odometry_root: str | os.PathLike | None = None,
     diagnostics: bool = False,
     quiet: bool = False,
@@ -349,6 +358,8 @@ def prepare(
             target to either neighbour) is below this (SfMLearner's static-frame removal);
             ``0`` keeps every snippet. The flow is stored in every match file, so changing the
             threshold needs only a re-run, which recomputes nothing.
+        static_speed: (raw only) drop snippets whose target frame's oxts ground speed
+            ``hypot(vf, vl)`` is below this (m/s); ``0`` keeps every snippet.
         odometry_root: the odometry root, to copy ``poses/XX.txt`` into ``<seq>/poses.txt``.
         diagnostics: also store every stage's matches (``<stage>_<pair>`` arrays, stages
             ``ratio``, ``ransac``, ``confirmed``, ``selected``) in the match files.
@@ -416,7 +427,7 @@ def prepare(
                     f"{config.max_matches}; use a new --out for a different --matches"
                 )
             n_valid = z["valid"].sum(1)
-        if float(flow.min()) < static_threshold:
+        if float(flow.min()) < static_threshold or _speed(s, static_speed) < static_speed:
             static += 1
             continue
         kept.append(f"{s.seq} {' '.join(s.frames)}")
@@ -433,6 +444,7 @@ def prepare(
         "width": width,
         "match_config": cfg,
         "static_threshold": static_threshold,
+        "static_speed": static_speed,
         "snippets": len(kept),
         "static_removed": static,
         "frames_resized": resized,
@@ -645,6 +657,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     p.add_argument("--report", action="store_true",
                    help="judge the matches with the dump's GT and print it (implies "
                         "--diagnostics; writes report.json)")
+    p.add_argument("--static-speed", type=float, default=0.0,
+                   help="(raw) drop snippets whose oxts ground speed is below this (m/s)")
     p.add_argument("--quiet", action="store_true")
     a = p.parse_args(argv)
     config = MatchConfig(max_matches=a.matches, ratio=a.ratio, ransac=a.ransac,
@@ -664,6 +678,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
         p.error("no snippet found (check --raw/--odometry, --split and the exclusions)")
     summary = prepare(snippets, a.out, height=a.height, width=a.width, config=config,
                       workers=a.workers, static_threshold=a.static_threshold,
+                      static_speed=a.static_speed,
                       odometry_root=odo, diagnostics=a.diagnostics or a.report,
                       quiet=a.quiet)
     t = summary["timings_s"]
