@@ -60,6 +60,14 @@ def test_evaluate_depth_app(trained, tmp_path) -> None:
     _png_ok(out / "depth_grid.png")
 
 
+def test_evaluate_depth_velodyne_ground_truth(trained) -> None:
+    # The synthetic set also has a velodyne scan: the reference protocol's sparse GT works too.
+    res = ed.evaluate(str(trained["checkpoint"]), str(trained["raw"]),
+                      str(trained["test_split"]), None, gt="velodyne", quiet=True)
+    assert res["gt"] == "velodyne"
+    assert all(math.isfinite(v) for v in res["cap 80 m"].values())
+
+
 def test_evaluate_depth_perfect_prediction_is_exact(trained, monkeypatch) -> None:
     # Feed the ground truth itself at a wrong scale (and at the GT size, so nothing is resized)
     # as the prediction: median scaling must recover it exactly.

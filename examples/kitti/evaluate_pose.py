@@ -38,6 +38,7 @@ import cv2
 import numpy as np
 import torch
 
+from examples.kitti.formats import read_odometry_poses
 from examples.kitti.train import load_checkpoint
 from geomloss.metrics.trajectory import (
     absolute_trajectory_error,
@@ -46,7 +47,13 @@ from geomloss.metrics.trajectory import (
     snippet_ate,
 )
 
-__all__ = ["predict_sequence", "evaluate_sequence", "plot_trajectory", "main"]
+__all__ = [
+    "predict_sequence",
+    "evaluate_sequence",
+    "plot_trajectory",
+    "read_odometry_poses",
+    "main",
+]
 
 
 def read_rgb(path: str | os.PathLike, height: int, width: int) -> torch.Tensor:
@@ -58,16 +65,6 @@ def read_rgb(path: str | os.PathLike, height: int, width: int) -> torch.Tensor:
         img = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
     img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
     return torch.from_numpy(img).permute(2, 0, 1).float().div_(255.0)
-
-
-def read_odometry_poses(path: str | os.PathLike) -> np.ndarray:
-    """``poses/XX.txt`` (12 numbers a line, row-major 3x4 camera-to-world) -> ``(F, 4, 4)``."""
-    rows = np.loadtxt(path, ndmin=2)
-    if rows.shape[1] != 12:
-        raise ValueError(f"{path}: expected 12 numbers a line, got {rows.shape[1]}")
-    T = np.tile(np.eye(4), (len(rows), 1, 1))
-    T[:, :3, :] = rows.reshape(-1, 3, 4)
-    return T
 
 
 def _sync(device: torch.device) -> None:
