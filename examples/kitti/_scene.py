@@ -54,20 +54,27 @@ def _blobs(rng: np.random.Generator, img: np.ndarray, n: int, size: tuple[float,
     """Paint ``n`` random rectangles, ellipses and strokes (sizes in metres) onto ``img``: a
     brightness change of up to ``strength`` with a tint of ``colour`` times that."""
     h, w = img.shape[:2]
-    for _ in range(n):
-        kind = rng.integers(0, 3)
-        cx, cy = int(rng.integers(0, w)), int(rng.integers(0, h))
-        a = max(1, int(rng.uniform(*size) / px))
-        b = max(1, int(rng.uniform(*size) / px))
-        off = rng.uniform(-strength, strength) + colour * rng.uniform(-strength, strength, 3)
-        col = tuple(float(c) for c in np.clip(img[cy, cx] + off, 0, 1))
-        if kind == 0:
-            cv2.rectangle(img, (cx - a, cy - b), (cx + a, cy + b), col, -1)
-        elif kind == 1:
-            cv2.ellipse(img, (cx, cy), (a, b), float(rng.uniform(0, 180)), 0, 360, col, -1)
+    if n <= 0 or h == 0 or w == 0:
+        return
+    # All random parameters at once (the loop below only draws).
+    kind = rng.integers(0, 3, n)
+    cx, cy = rng.integers(0, w, n), rng.integers(0, h, n)
+    a = np.maximum(1, (rng.uniform(*size, n) / px).astype(int))
+    b = np.maximum(1, (rng.uniform(*size, n) / px).astype(int))
+    off = rng.uniform(-strength, strength, (n, 1)) + colour * rng.uniform(-strength, strength,
+                                                                          (n, 3))
+    cols = np.clip(img[cy, cx] + off, 0, 1).tolist()
+    ang = rng.uniform(0, 180, n)
+    strokes = (np.cumsum(rng.normal(0, 1, (n, 5, 2)), 1) * a[:, None, None]
+               + np.stack([cx, cy], -1)[:, None]).astype(np.int32)
+    for k in range(n):
+        col, x, y, ak, bk = cols[k], int(cx[k]), int(cy[k]), int(a[k]), int(b[k])
+        if kind[k] == 0:
+            cv2.rectangle(img, (x - ak, y - bk), (x + ak, y + bk), col, -1)
+        elif kind[k] == 1:
+            cv2.ellipse(img, (x, y), (ak, bk), float(ang[k]), 0, 360, col, -1)
         else:
-            pts = np.cumsum(rng.normal(0, a, (5, 2)), 0) + (cx, cy)
-            cv2.polylines(img, [pts.astype(np.int32)], False, col, max(1, b // 3))
+            cv2.polylines(img, [strokes[k]], False, col, max(1, bk // 3))
 
 
 def ground_texture(rng: np.random.Generator, px: float) -> np.ndarray:
@@ -296,34 +303,37 @@ class Road:
 
     def at(self, s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Centreline x, y and heading at arclength ``s`` (linear interpolation, clamped)."""
-        s = np.asarray(s)
-        ds = self.s[1] - self.s[0]
-        j = np.clip((s - self.s[0]) / ds, 0.0, len(self.s) - 1.000001)
-        i = j.astype(np.int64)
-        f = (j - i).astype(s.dtype if s.dtype == np.float32 else np.float64)
-        tab = self._tab32 if s.dtype == np.float32 else self._tab64
-        a, b = tab[i], tab[i + 1]
-        r = a + (b - a) * f[..., None]
-        return r[..., 0], r[..., 1], r[..., 2]
+        return (np.interp(s, self.s, self.x), np.interp(s, self.s, self.y),
+                np.interp(s, self.s, self.heading))
 
     def __post_init__(self) -> None:
-        self._tab64 = np.stack([self.x, self.y, self.heading], -1)
-        self._tab32 = self._tab64.astype(np.float32)
+        c, sn = np.cos(self.heading), np.sin(self.heading)
+        self._tab = [a.astype(np.float32) for a in (self.x, self.y, c, sn)]
+        self._ds = float(self.s[1] - self.s[0])
+
+    def _frame32(self, s: np.ndarray) -> list[np.ndarray]:
+        """x, y, cos(heading), sin(heading) at ``s`` (float32, uniform-grid lookup: no search,
+        no trigonometry; cos / sin interpolated linearly are within 1e-6 of unit length)."""
+        j = np.clip((s - np.float32(self.s[0])) * np.float32(1.0 / self._ds), 0.0,
+                    np.float32(len(self.s) - 1.001))
+        i = j.astype(np.int32)
+        f = j - i
+        return [t[i] + (t[i + 1] - t[i]) * f for t in self._tab]
 
     def curvilinear(self, px: np.ndarray, py: np.ndarray,
                     s_hint: float) -> tuple[np.ndarray, np.ndarray]:
-        """Road coordinates (s, d) of ground points, by foot-point iteration from ``s_hint``.
-
-        Each step moves s by the along-track offset; it contracts while |d| x curvature < 1
-        (radii >= 45 m and |d| <= 30 m here), three steps reach << 1 mm near the camera."""
-        cx, cy, th = self.at(np.float32(s_hint))
-        s = np.float32(s_hint) + (px - cx) * np.cos(th) + (py - cy) * np.sin(th)
+        """Road coordinates (s, d) of float32 ground points by foot-point iteration from
+        ``s_hint``. Each step moves s by the along-track offset; it contracts while
+        |d| x curvature < 1 (radii >= 45 m, |d| <= 30 m here): 3 steps reach << 1 mm near the
+        camera, where texture detail is visible."""
+        cx, cy, th = self.at(s_hint)
+        s = np.float32(s_hint) + (px - np.float32(cx)) * np.float32(np.cos(th)) \
+            + (py - np.float32(cy)) * np.float32(np.sin(th))
         for _ in range(3):
-            cx, cy, th = self.at(s)
-            s = s + (px - cx) * np.cos(th) + (py - cy) * np.sin(th)
-        cx, cy, th = self.at(s)
-        d = -(px - cx) * np.sin(th) + (py - cy) * np.cos(th)
-        return s, d
+            x, y, c, sn = self._frame32(s)
+            s = s + (px - x) * c + (py - y) * sn
+        x, y, c, sn = self._frame32(s)
+        return s, (py - y) * c - (px - x) * sn
 
 
 @dataclass
@@ -579,6 +589,8 @@ def _surface(scene: Scene, boxes: Boxes, ids: np.ndarray, p: np.ndarray, dirs: n
 
 
 AMBIENT, DIFFUSE = 0.55, 0.6
+NEAR = 0.05
+_EDGES = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
 
 
 def render_view(scene: Scene, t: float, T_w_c: np.ndarray, K: np.ndarray, H: int, W: int,
@@ -600,32 +612,38 @@ def render_view(scene: Scene, t: float, T_w_c: np.ndarray, K: np.ndarray, H: int
     ids = np.where(np.isfinite(zbuf), -1, -2).astype(np.int32)
 
     boxes = scene.boxes_at(t)
-    near = np.linalg.norm(boxes.centre - o, axis=1) < 220.0
-    corners = _box_corners(boxes)
-    edges = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
-    for i in np.nonzero(near)[0]:
-        pc = (corners[i] - o) @ T_w_c[:3, :3]         # camera frame, (8, 3)
-        z = pc[:, 2]
-        if (z < 0.05).all():
-            continue
-        pts = [pc[z >= 0.05]]
-        for a, b in edges:   # clip the box against the near plane for a tight screen rectangle
-            if (z[a] < 0.05) != (z[b] < 0.05):
-                w_ = (0.05 - z[a]) / (z[b] - z[a])
-                pts.append((pc[a] + w_ * (pc[b] - pc[a]))[None])
-        q = np.concatenate(pts)
-        u = fx * q[:, 0] / q[:, 2] + cx
-        v = fy * q[:, 1] / q[:, 2] + cy
+    pc_all = (_box_corners(boxes) - o) @ T_w_c[:3, :3]       # (n, 8, 3) camera frame
+    zc = pc_all[..., 2]
+    zmin, zmax = zc.min(1), zc.max(1)
+    cand = np.flatnonzero((zmax > NEAR) & (zmin < 220.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uu = fx * pc_all[..., 0] / zc + cx
+        vv = fy * pc_all[..., 1] / zc + cy
+    # Front to back, so that a box hidden behind nearer geometry is skipped (occlusion test
+    # below); boxes straddling the near plane come first.
+    for i in cand[np.argsort(zmin[cand], kind="stable")]:
+        if zmin[i] >= NEAR:
+            u, v = uu[i], vv[i]
+        else:   # clip the box against the near plane for a tight screen rectangle
+            pc, z = pc_all[i], zc[i]
+            q = [pc[z >= NEAR]]
+            for a, b in _EDGES:
+                if (z[a] < NEAR) != (z[b] < NEAR):
+                    q.append((pc[a] + (NEAR - z[a]) / (z[b] - z[a]) * (pc[b] - pc[a]))[None])
+            q = np.concatenate(q)
+            u, v = fx * q[:, 0] / q[:, 2] + cx, fy * q[:, 1] / q[:, 2] + cy
         x0, x1 = max(0, int(np.floor(u.min()))), min(W, int(np.ceil(u.max())) + 1)
         y0, y1 = max(0, int(np.floor(v.min()))), min(H, int(np.ceil(v.max())) + 1)
         if x0 >= x1 or y0 >= y1:
+            continue
+        sub = zbuf[y0:y1, x0:x1]
+        if sub.max() < zmin[i]:   # every pixel already sees something nearer than the box
             continue
         Rb = boxes.rot[i]
         M = (Rb.T @ T_w_c[:3, :3]).astype(np.float32)
         ol = Rb.T @ (o - boxes.centre[i])
         dl = [M[k, 0] * xn[None, x0:x1] + (M[k, 1] * yn[y0:y1, None] + M[k, 2]) for k in range(3)]
         th = _slab(ol, dl, boxes.half[i])
-        sub = zbuf[y0:y1, x0:x1]
         upd = th < sub
         sub[upd] = th[upd]
         ids[y0:y1, x0:x1][upd] = i
@@ -681,9 +699,13 @@ def cast_lidar(scene: Scene, t: float, T_w_v: np.ndarray, elevation: np.ndarray,
     radius = np.linalg.norm(boxes.half, axis=1)
     cand = np.nonzero(np.linalg.norm(rel, axis=1) - radius < max_range)[0]
     step = 2 * np.pi / n_azimuth
-    for i in cand:
-        pv = (corners[i] - o) @ Rv                     # sensor frame
+    pv_all = (corners - o) @ Rv                             # (n, 8, 3) sensor frame
+    rng_min = np.maximum(np.linalg.norm(rel, axis=1) - radius, 0.0)
+    el_desc = np.all(np.diff(elevation) <= 0)
+    for i in cand[np.argsort(rng_min[cand], kind="stable")]:
+        pv = pv_all[i]
         cv_ = (boxes.centre[i] - o) @ Rv
+        rows = slice(None)
         if np.hypot(cv_[0], cv_[1]) <= np.hypot(boxes.half[i, 0], boxes.half[i, 1]) + 0.1:
             cols = slice(None)
         else:
@@ -692,19 +714,36 @@ def cast_lidar(scene: Scene, t: float, T_w_v: np.ndarray, elevation: np.ndarray,
             j0 = int(np.floor((a_c + da.min() + np.pi) / step)) - 1
             j1 = int(np.ceil((a_c + da.max() + np.pi) / step)) + 1
             cols = np.arange(j0, j1 + 1) % n_azimuth
+            if el_desc:
+                # Beams whose elevation can meet the box: its sensor-frame z range (linear, so
+                # bounded by the corners) over its horizontal distance range (not attained at
+                # corners in general, so bounded through the centre and the footprint radius).
+                hc = np.hypot(cv_[0], cv_[1])
+                rxy = np.hypot(boxes.half[i, 0], boxes.half[i, 1])
+                dmin, dmax = max(hc - rxy, 0.1), hc + rxy
+                zlo, zhi = pv[:, 2].min(), pv[:, 2].max()
+                el_hi = np.arctan2(zhi, dmin if zhi > 0 else dmax)
+                el_lo = np.arctan2(zlo, dmin if zlo < 0 else dmax)
+                r0 = np.searchsorted(-elevation, -el_hi - 1e-3)
+                r1 = np.searchsorted(-elevation, -el_lo + 1e-3)
+                if r0 >= r1:
+                    continue
+                rows = slice(r0, r1)
+        sub = zbuf[rows][:, cols]
+        if sub.size == 0 or sub.max() < rng_min[i]:
+            continue
         Rb = boxes.rot[i]
         M = (Rb.T @ Rv).astype(np.float32)
         ol = Rb.T @ (o - boxes.centre[i])
-        d0, d1, d2 = dv[0][:, cols], dv[1][:, cols], dv[2][:, cols]
+        d0, d1, d2 = dv[0][rows][:, cols], dv[1][rows][:, cols], dv[2][rows][:, cols]
         dl = [M[k, 0] * d0 + M[k, 1] * d1 + M[k, 2] * d2 for k in range(3)]
         th = _slab(ol, dl, boxes.half[i])
-        sub = zbuf[:, cols]
-        ids_sub = ids[:, cols]
+        ids_sub = ids[rows][:, cols]
         upd = th < sub
         sub[upd] = th[upd]
         ids_sub[upd] = i
-        zbuf[:, cols] = sub
-        ids[:, cols] = ids_sub
+        zbuf[rows, cols] = sub
+        ids[rows, cols] = ids_sub
     ok = (ids >= -1) & (zbuf < max_range)
     r = zbuf[ok]
     pts_v = np.stack([d[ok] * r for d in dv], 1)

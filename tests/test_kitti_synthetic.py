@@ -1,0 +1,223 @@
+"""Synthetic KITTI generator (examples/kitti/synthetic.py): layout, geometry, determinism."""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from examples.kitti import formats as F
+from examples.kitti.synthetic import SyntheticKitti, generate
+
+H, W = 64, 208
+N = 12
+
+
+CPU: dict[str, float] = {}
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory: pytest.TempPathFactory) -> SyntheticKitti:
+    t0 = time.process_time()
+    d = generate(tmp_path_factory.mktemp("ks") / "kitti", frames=N, test_frames=5,
+                 size=(H, W), seed=0, workers=1)
+    CPU["generate"] = time.process_time() - t0
+    return d
+
+
+def _traj(data: SyntheticKitti, drive: str) -> dict[str, np.ndarray]:
+    with np.load(data.trajectory(drive)) as z:
+        return dict(z)
+
+
+def test_layout(data: SyntheticKitti) -> None:
+    # CPU time (in-process, one worker): wall time on the shared CI machine is not ours.
+    print(f"\ngenerate {N}+5 frames at {H}x{W}: {CPU['generate']:.2f} s CPU, "
+          f"{data.seconds:.2f} s wall")
+    assert CPU["generate"] < 5.0
+    for name in ("calib_cam_to_cam.txt", "calib_velo_to_cam.txt", "calib_imu_to_velo.txt"):
+        assert (data.calib_dir / name).is_file()
+    for drive, n in ((data.train_drive, N), (data.test_drive, 5)):
+        assert data.frames[drive] == n
+        d = data.drive_dir(drive)
+        for sub, ext in (("image_02", "png"), ("image_03", "png"),
+                         ("velodyne_points", "bin"), ("oxts", "txt")):
+            files = sorted((d / sub / "data").glob(f"*.{ext}"))
+            assert [f.name for f in files] == [f"{i:010d}.{ext}" for i in range(n)]
+            assert len((d / sub / "timestamps.txt").read_text().splitlines()) == n
+        assert data.gt_frame(drive, n - 1).is_file() and data.trajectory(drive).is_file()
+    for seq, drive in data.sequences.items():
+        s = data.odometry_root / "sequences" / seq
+        n = data.frames[drive]
+        assert len(list((s / "image_2").glob("*.png"))) == n
+        assert (s / "image_3" / f"{n - 1:06d}.png").is_file()
+        assert (s / "calib.txt").is_file() and (s / "times.txt").is_file()
+        assert (data.odometry_root / "poses" / f"{seq}.txt").is_file()
+    assert data.train_drive.endswith("drive_0001_sync")
+    assert data.test_drive.endswith("drive_0002_sync")
+
+
+def test_images(data: SyntheticKitti) -> None:
+    d = data.drive_dir(data.train_drive)
+    means, stds = {2: [], 3: []}, []
+    for i in range(N):
+        for c in (2, 3):
+            img = cv2.imread(str(d / f"image_0{c}" / "data" / f"{i:010d}.png"),
+                             cv2.IMREAD_UNCHANGED)
+            assert img.shape == (H, W, 3) and img.dtype == np.uint8
+            means[c].append(img.mean())
+            if c == 2:
+                stds.append(img.std())
+    assert min(stds) > 20   # textured, not flat
+    g = _traj(data, data.train_drive)
+    # Visible exposure changes: the gains vary by > 15 % and the mean brightness follows them.
+    assert g["gain_02"].max() / g["gain_02"].min() > 1.15
+    assert np.corrcoef(g["gain_02"], means[2])[0, 1] > 0.6
+    assert not np.allclose(g["gain_02"], g["gain_03"])
+
+
+def test_sift_finds_corners(data: SyntheticKitti) -> None:
+    img = cv2.imread(str(data.drive_dir(data.train_drive) / "image_02" / "data" /
+                         "0000000005.png"), cv2.IMREAD_GRAYSCALE)
+    kp = cv2.SIFT_create().detect(img, None)
+    assert len(kp) > 60, len(kp)   # at 64 x 208; thousands at full resolution
+
+
+def test_moving_mask_and_depth(data: SyntheticKitti) -> None:
+    seen = 0
+    for i in range(N):
+        with np.load(data.gt_frame(data.train_drive, i)) as z:
+            depth, moving = z["depth"].astype(np.float32), z["moving"]
+        assert depth.shape == moving.shape == (H, W) and moving.dtype == bool
+        assert (depth >= 0).all() and (depth[moving] > 0).all()
+        assert (depth[: H // 8] == 0).any()        # some sky at the top
+        assert (depth[-H // 8:] > 0).all()         # road at the bottom
+        seen += moving.sum()
+    assert seen > 0   # the car ahead / oncoming cars are visible
+
+
+def test_velodyne_gt_matches_dense_depth(data: SyntheticKitti) -> None:
+    """Camera-z GT from the scan equals the rendered depth at the projected points (1 %), and
+    velodyne x exceeds camera z by the scanner-to-camera offset the calibration predicts."""
+    cal = F.read_calib_cam_to_cam(data.calib_dir / "calib_cam_to_cam.txt")
+    velo = F.read_calib_rigid(data.calib_dir / "calib_velo_to_cam.txt")
+    R = np.eye(4)
+    R[:3, :3] = cal.R_rect[0]
+    P = cal.P_rect[2] @ R @ velo.matrix
+    for i in (2, 7):
+        scan = F.read_velodyne(data.drive_dir(data.train_drive) / "velodyne_points" / "data"
+                               / f"{i:010d}.bin")
+        with np.load(data.gt_frame(data.train_drive, i)) as z:
+            dense = z["depth"].astype(np.float64)
+        # (a) At the exact projections: the dense depth interpolated there, where its 2x2
+        # neighbourhood is one smooth surface (a pixel is ~3 % of depth on the near road at
+        # this size, and the scanner sees around edges that the camera does not).
+        p = np.c_[scan[:, :3].astype(np.float64), np.ones(len(scan))]
+        q = p[p[:, 0] >= 0] @ P.T
+        zc = q[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u, v = q[:, 0] / zc, q[:, 1] / zc
+            ok = (zc > 0) & (u >= 0) & (v >= 0) & (u < W - 1) & (v < H - 1)
+        u, v, zc = u[ok], v[ok], zc[ok]
+        x0, y0 = np.floor(u).astype(int), np.floor(v).astype(int)
+        fx, fy = u - x0, v - y0
+        nb = np.stack([dense[y0, x0], dense[y0, x0 + 1], dense[y0 + 1, x0], dense[y0 + 1, x0 + 1]])
+        interp = ((1 - fy) * ((1 - fx) * nb[0] + fx * nb[1]) + fy * ((1 - fx) * nb[2] + fx * nb[3]))
+        smooth = (nb.min(0) > 0) & (nb.max(0) < 1.05 * nb.min(0))
+        rel = np.abs(zc - interp)[smooth] / interp[smooth]
+        assert smooth.mean() > 0.5 and np.median(rel) < 2e-3
+        assert np.mean(rel < 0.01) > 0.95, np.mean(rel < 0.01)
+        # (b) The GT map itself: pixel (u, v) holds a point that projects within half a pixel of
+        # (u + 1, v + 1) (the MATLAB offset), so its value lies in the dense depth's range there.
+        gz = F.velodyne_to_depth_map(scan, cal, velo, cam=2, vel_depth=False)
+        gx = F.velodyne_to_depth_map(scan, cal, velo, cam=2, vel_depth=True)
+        vv, uu = np.nonzero(gz)
+        keep = (uu + 1 < W) & (vv + 1 < H)
+        cu, cv_ = uu[keep] + 1, vv[keep] + 1
+        pad = np.pad(dense, 1, mode="edge")
+        win = np.stack([pad[cv_ + dy, cu + dx] for dy in range(3) for dx in range(3)])
+        val = gz[vv[keep], uu[keep]]
+        inside = (val >= 0.99 * win.min(0)) & (val <= 1.01 * win.max(0))
+        assert inside.mean() > 0.97, inside.mean()
+        # Geometry: velodyne x - camera z = x - (r3 . X + t3) for the last row of
+        # P_rect_02 · R_rect_00 · T_velo_to_cam (the camera is ~0.27 m ahead of the scanner).
+        row = P[2]
+        pts = scan[scan[:, 0] > 0, :3].astype(np.float64)
+        pred = pts[:, 0] - (pts @ row[:3] + row[3])
+        both = (gx > 0) & (gz > 0)
+        diff = gx[both] - gz[both]
+        assert abs(np.median(diff) - np.median(pred)) < 0.01
+        assert np.all(np.abs(diff - np.median(pred)) < 0.3)
+        assert 0.2 < np.median(diff) < 0.35
+
+
+def test_poses_agree_with_trajectory(data: SyntheticKitti) -> None:
+    for seq, drive in data.sequences.items():
+        g = _traj(data, drive)
+        oxts = F.oxts_to_poses(F.read_oxts_dir(data.drive_dir(drive)), "pykitti")
+        np.testing.assert_allclose(oxts[:, :3, 3], g["T_w_imu"][:, :3, 3], atol=2e-3)
+        np.testing.assert_allclose(oxts[:, :3, :3], g["T_w_imu"][:, :3, :3], atol=1e-9)
+        odo = F.read_odometry_poses(data.odometry_root / "poses" / f"{seq}.txt")
+        rel = np.linalg.inv(g["T_w_cam0"][0]) @ g["T_w_cam0"]
+        np.testing.assert_allclose(odo, rel, atol=1e-4)
+        # Camera poses follow from the IMU poses through the written calibration.
+        c2c = F.read_calib_cam_to_cam(data.calib_dir / "calib_cam_to_cam.txt")
+        v2c = F.read_calib_rigid(data.calib_dir / "calib_velo_to_cam.txt").matrix
+        i2v = F.read_calib_rigid(data.calib_dir / "calib_imu_to_velo.txt").matrix
+        Rr = np.eye(4)
+        Rr[:3, :3] = c2c.R_rect[0]
+        T2 = np.eye(4)
+        T2[:3, 3] = np.linalg.solve(c2c.intrinsics(2), c2c.P_rect[2][:, 3])
+        T_cam2_imu = T2 @ Rr @ v2c @ i2v
+        np.testing.assert_allclose(g["T_w_cam2"], oxts @ np.linalg.inv(T_cam2_imu), atol=2e-3)
+        # A smooth drive with turns and speed changes.
+        p = g["T_w_imu"][:, :3, 3]
+        speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(g["times"])
+        assert 2.0 < speed.min() and speed.max() < 16.0
+    g = _traj(data, data.train_drive)
+    assert np.ptp(np.diff(np.linalg.norm(np.diff(g["T_w_imu"][:, :2, 3], axis=0), axis=1))) > 0
+
+
+def test_lidar_is_64_beam(data: SyntheticKitti) -> None:
+    g = _traj(data, data.train_drive)
+    for i in (0, N - 1):
+        scan = F.read_velodyne(data.drive_dir(data.train_drive) / "velodyne_points" / "data"
+                               / f"{i:010d}.bin")
+        el = np.rad2deg(np.arctan2(scan[:, 2], np.hypot(scan[:, 0], scan[:, 1])))
+        assert el.max() < 2.05 and el.min() > -24.85
+        assert len(np.unique(np.round(el, 2))) >= 60
+        # Steep beams hit the flat road: one plane in the world, 1.73 m below the scanner.
+        T = g["T_w_velo"][i]
+        near = scan[(el < -18) & (np.abs(scan[:, 1]) < 1.2), :3].astype(np.float64)
+        zw = near @ T[2, :3] + T[2, 3]
+        assert len(zw) > 100 and np.std(zw) < 0.01
+        assert T[2, 3] - np.median(zw) == pytest.approx(1.73, abs=0.03)
+
+
+def _digest(root: Path) -> str:
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*")):
+        if p.is_file():
+            h.update(str(p.relative_to(root)).encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def test_deterministic(tmp_path: Path) -> None:
+    kw = dict(frames=3, test_frames=3, size=(32, 104), lidar_azimuths=256, workers=1)
+    a = generate(tmp_path / "a", seed=5, **kw)
+    b = generate(tmp_path / "b", seed=5, **kw)
+    c = generate(tmp_path / "c", seed=6, **kw)
+    assert _digest(a.root) == _digest(b.root)
+    assert _digest(a.root) != _digest(c.root)
+
+
+def test_bad_arguments(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="frames"):
+        generate(tmp_path, frames=2)
+    with pytest.raises(ValueError, match="size"):
+        generate(tmp_path, frames=3, size=(4, 4))
