@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -148,8 +150,15 @@ def test_rerun_skips(raw_dump: tuple[Path, Path, dict]) -> None:
     root, out, _ = raw_dump
     split = out.parent / "train_files.txt"
     stamp = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.suffix in (".png", ".npz")}
-    summary = P.main(["--raw", str(root), "--split", str(split), "--out", str(out),
-                      "--workers", "1", "--quiet"])
+    # The real command line, in a fresh interpreter.
+    run = subprocess.run(
+        [sys.executable, "-m", "examples.kitti.prepare", "--raw", str(root), "--split",
+         str(split), "--out", str(out), "--workers", "2", "--quiet"],
+        capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1], timeout=120,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "frames resized 0 (skipped 6), matches computed 0 (skipped 4)" in run.stdout
+    summary = json.loads((out / "meta.json").read_text())
     assert summary["frames_resized"] == 0 and summary["frames_skipped"] == 6
     assert summary["matches_computed"] == 0 and summary["matches_skipped"] == 4
     assert {p: p.stat().st_mtime_ns for p in stamp} == stamp
