@@ -155,8 +155,10 @@ def make_cases(p: dict[str, torch.Tensor]) -> dict[str, Callable[[], torch.Tenso
 def run(repeats: int = 100) -> list[dict]:
     """Time every case ``repeats`` times, interleaved; return one dict per case.
 
-    Each dict has ``name``, ``median_ms``, ``p10_ms``, ``p90_ms`` and ``ratio`` (median over the
-    named baselines' medians: ``vs_unfused``, ``vs_kornia``).
+    Each dict has ``name``, ``median_ms``, ``p10_ms``, ``p90_ms``, ``above_floor_ms`` (median
+    minus the ``grid_sample`` floor's), the median ratios ``vs_unfused`` and ``vs_kornia``, and
+    the same ratios of the 10th percentiles (``p10_vs_unfused``, ``p10_vs_kornia``), which are
+    steadier on a shared machine.
     """
     p = _problem()
     cases = make_cases(p)
@@ -174,20 +176,24 @@ def run(repeats: int = 100) -> list[dict]:
             fn()
             times[name].append(time.perf_counter() - start)
     med = {name: statistics.median(ts) * 1e3 for name, ts in times.items()}
-    rows = []
-    for name, ts in times.items():
-        q = statistics.quantiles([x * 1e3 for x in ts], n=10)
-        rows.append(
-            {
-                "name": name,
-                "median_ms": med[name],
-                "p10_ms": q[0],
-                "p90_ms": q[-1],
-                "vs_unfused": med[name] / med["unfused (monodepth2)"],
-                "vs_kornia": med[name] / med["kornia.warp_frame_depth"],
-            }
-        )
-    return rows
+    dec = {name: statistics.quantiles(ts, n=10, method="inclusive") for name, ts in times.items()}
+    p10 = {name: q[0] * 1e3 for name, q in dec.items()}
+    floor, unfused = "grid_sample alone (floor)", "unfused (monodepth2)"
+    kornia = "kornia.warp_frame_depth"
+    return [
+        {
+            "name": name,
+            "median_ms": med[name],
+            "p10_ms": p10[name],
+            "p90_ms": dec[name][-1] * 1e3,
+            "above_floor_ms": med[name] - med[floor],
+            "vs_unfused": med[name] / med[unfused],
+            "vs_kornia": med[name] / med[kornia],
+            "p10_vs_unfused": p10[name] / p10[unfused],
+            "p10_vs_kornia": p10[name] / p10[kornia],
+        }
+        for name in times
+    ]
 
 
 def main() -> None:
@@ -200,14 +206,16 @@ def main() -> None:
         f"{torch.__version__}"
     )
     print(
-        f"{'case':28s} {'median ms':>10s} {'p10':>8s} {'p90':>8s} {'vs unfused':>11s} "
-        f"{'vs kornia':>10s}"
+        f"{'case':26s} {'median ms':>9s} {'p10':>7s} {'p90':>7s} {'-floor':>7s} "
+        f"{'vs unfused':>10s} {'vs kornia':>9s}   (p10 ratios: unfused, kornia)"
     )
     for r in rows:
         print(
-            f"{r['name']:28s} {r['median_ms']:10.2f} {r['p10_ms']:8.2f} {r['p90_ms']:8.2f} "
-            f"{r['vs_unfused']:11.2f} {r['vs_kornia']:10.2f}"
+            f"{r['name']:26s} {r['median_ms']:9.2f} {r['p10_ms']:7.2f} {r['p90_ms']:7.2f} "
+            f"{r['above_floor_ms']:7.2f} {r['vs_unfused']:10.2f} {r['vs_kornia']:9.2f}   "
+            f"({r['p10_vs_unfused']:.2f}, {r['p10_vs_kornia']:.2f})"
         )
+    print("-floor: the median minus grid_sample's alone, i.e. what the geometry adds to it")
     print("targets: geomloss <= 0.50x unfused and <= 0.30x kornia")
 
 
