@@ -176,7 +176,8 @@ def inverse_warp(
     ``valid`` is ``p_s ∈ [0, W_s − 1] × [0, H_s − 1]`` (±1e-3 px) **and** ``z_s > eps``; points
     at ``z_s ≤ eps`` get pixels ``(−1e4, −1e4)`` (never a mirrored projection) and their
     ``image`` value is the padding's (0 for ``"zeros"``, the source's top-left pixel for
-    ``"border"``). Forward and backward are finite everywhere (double-where).
+    ``"border"``). Forward and backward are finite everywhere: no division ever sees
+    ``z_s ≤ eps`` (``1/z`` is taken as ``1/inf = 0`` there), and those pixels get zero gradient.
 
     ``source`` may have any number of channels: resample every source-frame map (image, depth,
     features, …) in **one** call by stacking them along ``C`` (DESIGN §8): the geometry is then
