@@ -182,6 +182,11 @@ def test_splits(data: SyntheticKitti, tmp_path: Path) -> None:
     out = tmp_path / "rt.txt"
     F.write_split(out, test)
     assert F.read_split(out) == test
+    sfm = _write(tmp_path, "test_files_eigen.txt",
+                 "2011_09_26/2011_09_26_drive_0002_sync/image_02/data/0000000069.png\n"
+                 "2011_09_26/2011_09_26_drive_0002_sync/image_03/data/0000000070.png\n")
+    assert F.read_split(sfm) == [F.SplitEntry("2011_09_26/2011_09_26_drive_0002_sync", 69, "l"),
+                                 F.SplitEntry("2011_09_26/2011_09_26_drive_0002_sync", 70, "r")]
     bad = _write(tmp_path, "split.txt", "2011_09_26/x_sync 1 l\n2011_09_26/x_sync one l\n")
     with pytest.raises(F.KittiFormatError, match=r"split.txt:2: frame 'one'"):
         F.read_split(bad)

@@ -435,7 +435,8 @@ class SplitEntry:
 def read_split(path: PathLike) -> list[SplitEntry]:
     """Read an Eigen-format split file: lines ``<date>/<drive> <frame> [l|r]`` (frame with or
     without zero padding, e.g. monodepth2's ``splits/eigen/test_files.txt`` and
-    ``splits/eigen_zhou/train_files.txt``); a missing side means 'l'.
+    ``splits/eigen_zhou/train_files.txt``); a missing side means 'l'. SfMLearner's image-path
+    lines (``<date>/<drive>/image_02/data/0000000069.png``) are read as well.
 
     Example:
         >>> import tempfile, pathlib
@@ -449,6 +450,13 @@ def read_split(path: PathLike) -> list[SplitEntry]:
         tok = line.split()
         if not tok:
             continue
+        if len(tok) == 1 and "/image_0" in tok[0]:   # SfMLearner: <folder>/image_02/data/N.png
+            folder, _, rest = tok[0].partition("/image_0")
+            cam, _, name = rest.partition("/data/")
+            stem = Path(name).stem
+            if cam not in ("2", "3") or not stem.isdigit():
+                raise _err(path, i, f"cannot parse image path {tok[0]!r}")
+            tok = [folder, stem, "l" if cam == "2" else "r"]
         if len(tok) not in (2, 3):
             raise _err(path, i, f"expected '<date>/<drive> <frame> [l|r]', got {line.strip()!r}")
         folder = tok[0]
