@@ -344,7 +344,7 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
     if main_rank:
         os.makedirs(args.out, exist_ok=True)
     ckpt_path = os.path.join(args.out, "checkpoint.pt")
-    step, skipped, in_a_row = 0, 0, 0
+    step, skipped, in_a_row, seconds_before = 0, 0, 0, 0.0
     if args.resume and os.path.isfile(ckpt_path):
         ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
         if ckpt["world_size"] != world:
@@ -355,6 +355,7 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         step, skipped, in_a_row = ckpt["step"], ckpt["skipped"], ckpt["in_a_row"]
+        seconds_before = ckpt.get("train_seconds", 0.0)
         _set_rng_state(ckpt["rng"][rank])
 
     def save_checkpoint() -> None:
@@ -373,6 +374,7 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
                     "skipped": skipped,
                     "in_a_row": in_a_row,
                     "world_size": world,
+                    "train_seconds": seconds_before + time.perf_counter() - t_start,
                     "num_scales": num_scales,
                     "image_size": image_size,
                     "config": dataclasses.asdict(objective_config(args)),
@@ -486,7 +488,8 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
         "skipped_nonfinite": skipped,
         "world_size": world,
         "seconds_this_run": elapsed,
-        "seconds_per_step": elapsed / max(steps_this_run, 1),
+        # Over all runs of a resumed training (wall clock of the steps, not of start-up).
+        "seconds_per_step": (seconds_before + elapsed) / max(step, 1),
         "last": last,
         "max_param_diff_across_ranks": max_diff,
         "ranks_in_sync": max_diff == 0.0,
