@@ -263,6 +263,12 @@ class DepthEvaluation:
         ratio_std_normalized: ``std(ratios / median(ratios))``, the number monodepth2 prints
             as "std" next to "med".
         num_pixels: valid pixels per image, ``(N,)`` int array.
+
+    Example:
+        >>> gt = np.full((1, 375, 1242), 10.0)
+        >>> result = evaluate_depth(gt, 2 * gt)   # median scaling removes the factor 2
+        >>> round(result.mean["abs_rel"], 6), float(result.ratio_median)
+        (0.0, 0.5)
     """
 
     mean: dict[str, float]

@@ -350,6 +350,12 @@ class APEResult:
         errors: per-frame errors :math:`e_i = \\|a(p_i) - g_i\\|`, NumPy ``(N,)``.
         aligned: the aligned estimated positions :math:`a(p_i)`, NumPy ``(N, 3)``.
         alignment: the fitted :class:`Alignment` (scale included; identity for ``"none"``).
+
+    Example:
+        >>> gt = np.random.default_rng(0).normal(size=(10, 3))
+        >>> ape = absolute_trajectory_error(gt, 3 * gt + 1)   # a Sim(3) copy aligns exactly
+        >>> round(ape.rmse, 9), round(ape.alignment.scale, 6)
+        (0.0, 0.333333)
     """
 
     rmse: float

@@ -28,7 +28,18 @@ PathLike = str | os.PathLike
 
 
 class TrajectoryFormatError(ValueError):
-    """A trajectory file is malformed; the message names the file and the (1-based) line."""
+    """A trajectory file is malformed; the message names the file and the (1-based) line.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> path = pathlib.Path(tempfile.mkdtemp()) / "poses.txt"
+        >>> _ = path.write_text("1 0 0 0 0 1 0 0 0 0 1")   # 11 numbers, not 12
+        >>> try:
+        ...     read_kitti(path)
+        ... except TrajectoryFormatError as error:
+        ...     print(str(error).split(":")[-2].strip())
+        1
+    """
 
 
 def _rows(path: PathLike, comments: bool) -> list[tuple[int, list[str]]]:
