@@ -546,31 +546,33 @@ def _surface(scene: Scene, boxes: Boxes, ids: np.ndarray, p: np.ndarray, dirs: n
     texture footprint is ``dist * pix_angle / |cos(incidence)|`` with the obliquity capped at 3
     (isotropic mip-mapping would blur grazing road texture away entirely otherwise)."""
     n = len(ids)
+    # Work in id-sorted order, where every surface is one contiguous slice (views, no scatter).
+    order = np.argsort(ids.astype(np.int16), kind="stable")
+    ks = ids[order]
+    p, dirs = p[order], dirs[order]
     tex = np.empty(n, np.int64)
     u = np.empty(n, np.float32)
     v = np.empty(n, np.float32)
     cos = np.empty(n, np.float32)
     ndl = np.empty(n, np.float32)
-    order = np.argsort(ids.astype(np.int16), kind="stable")
-    ks = ids[order]
     cuts = np.concatenate([[0], np.flatnonzero(np.diff(ks)) + 1, [n]])
     sun = scene.sun.astype(np.float32)
     for a, b in zip(cuts[:-1], cuts[1:], strict=True):
-        idx = order[a:b]
+        sl = slice(int(a), int(b))
         k = int(ks[a])
         if k == -1:   # ground: texture in road coordinates
-            s, d = scene.road.curvilinear(p[idx, 0], p[idx, 1], s_hint)
-            tex[idx] = scene.ground_tex
-            u[idx] = s
-            v[idx] = np.float32(12.8) - d
-            cos[idx] = np.abs(dirs[idx, 2])
-            ndl[idx] = sun[2]
+            s, d = scene.road.curvilinear(p[sl, 0], p[sl, 1], s_hint)
+            tex[sl] = scene.ground_tex
+            u[sl] = s
+            v[sl] = np.float32(12.8) - d
+            cos[sl] = np.abs(dirs[sl, 2])
+            ndl[sl] = sun[2]
             continue
         R = boxes.rot[k].astype(np.float32)
         half = boxes.half[k].astype(np.float32)
-        loc = (p[idx] - boxes.centre[k].astype(np.float32)) @ R
+        loc = (p[sl] - boxes.centre[k].astype(np.float32)) @ R
         axis = np.argmax(np.abs(loc) / half, axis=1)
-        r = np.arange(len(idx))
+        r = np.arange(b - a)
         sign = np.sign(loc[r, axis])
         normal = R.T[axis] * sign[:, None]
         # Face coordinates (m): along / across for the sides, height measured from the ground
@@ -578,14 +580,17 @@ def _surface(scene: Scene, boxes: Boxes, ids: np.ndarray, p: np.ndarray, dirs: n
         uu = np.where(axis == 0, loc[:, 1] + half[1], loc[:, 0] + half[0])
         hgt = loc[:, 2] + np.float32(boxes.centre[k, 2])
         vv = np.where(axis == 2, loc[:, 1] + half[1] + np.float32(boxes.tex_off[k, 1]), -hgt)
-        tex[idx] = boxes.tex[k]
-        u[idx] = uu + np.float32(boxes.tex_off[k, 0])
-        v[idx] = vv
-        cos[idx] = np.abs(np.einsum("ni,ni->n", normal, dirs[idx]))
-        ndl[idx] = normal @ sun
-    foot = dist * np.float32(pix_angle) / np.maximum(cos, np.float32(1 / 3))
-    albedo = scene.bank.sample(tex, u, v, foot)
-    return albedo, np.maximum(ndl, 0.0)
+        tex[sl] = boxes.tex[k]
+        u[sl] = uu + np.float32(boxes.tex_off[k, 0])
+        v[sl] = vv
+        cos[sl] = np.abs(np.einsum("ni,ni->n", normal, dirs[sl]))
+        ndl[sl] = normal @ sun
+    foot = dist[order] * np.float32(pix_angle) / np.maximum(cos, np.float32(1 / 3))
+    albedo = np.empty((n, 3), np.float32)
+    albedo[order] = scene.bank.sample(tex, u, v, foot)
+    lam = np.empty(n, np.float32)
+    lam[order] = np.maximum(ndl, 0.0)
+    return albedo, lam
 
 
 AMBIENT, DIFFUSE = 0.55, 0.6
