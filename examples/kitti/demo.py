@@ -83,6 +83,14 @@ def _prepare(args: argparse.Namespace, data: dict[str, Path], t0: float) -> Path
 
 def _train(args: argparse.Namespace, dump: Path, t0: float) -> dict[str, Path]:
     runs = {c: Path(args.out) / "runs" / c for c in args.configs}
+    reused = []
+    for c, run in runs.items():
+        summary = run / "summary.json"
+        if summary.exists() and json.loads(summary.read_text()).get("step") == args.steps:
+            reused.append(c)
+    if reused:
+        _log(f"reusing the finished runs {', '.join(reused)} (delete them to retrain)", t0)
+    args.reused_runs = reused
     threads = max(1, (os.cpu_count() or 2) // max(1, min(args.jobs, len(runs))))
     env = {**os.environ, "OMP_NUM_THREADS": str(threads)}
     procs: dict[str, tuple[subprocess.Popen, Any]] = {}
@@ -254,8 +262,8 @@ def _plots(args: argparse.Namespace, data: dict[str, Path], runs: dict[str, Path
             first = next(r["step"] for r in hist if r["stage"] == "refine")
             for ax in axes:
                 ax.axvline(first, color=color, ls=":", lw=1.0)
-    axes[0].set_title("0.15 L1 + 0.85 SSIM (photometric part)", fontsize=9)
-    axes[1].set_title("total loss (dotted: composite mask on)", fontsize=9)
+    axes[0].set_title("0.15 L1 + 0.85 SSIM (masked mean over the selected pixels)", fontsize=9)
+    axes[1].set_title("total loss (dotted: the composite mask switches on)", fontsize=9)
     for ax in axes:
         ax.set_xlabel("step")
         ax.legend(fontsize=8)
@@ -328,6 +336,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                f"{args.batch_size}, {args.steps} steps per run, seed {args.seed}")
     timing = (f"demo wall time {wall:.0f} s (training {t_train:.0f} s), CPU time {cpu:.0f} s, "
               f"{os.cpu_count()} cores")
+    if args.reused_runs:
+        timing += f" (this run reused the finished runs: {', '.join(args.reused_runs)})"
     print()
     print(setting)
     print(table)

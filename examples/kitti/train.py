@@ -494,8 +494,13 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
         "max_param_diff_across_ranks": max_diff,
         "ranks_in_sync": max_diff == 0.0,
     }
+    summary_path = os.path.join(args.out, "summary.json")
+    if steps_this_run == 0 and os.path.exists(summary_path):
+        # Resuming a finished run does no work: keep the summary of the run that did it.
+        with open(summary_path) as f:
+            return json.load(f)
     if main_rank:
-        with open(os.path.join(args.out, "summary.json"), "w") as f:
+        with open(summary_path, "w") as f:
             json.dump(summary, f, indent=2)
     return summary
 
