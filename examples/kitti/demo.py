@@ -235,9 +235,8 @@ def _plots(args: argparse.Namespace, data: dict[str, Path], runs: dict[str, Path
         med = results[c]["pose"]["ape"]["median"]
         ax.plot(a[:, 0], a[:, 2], "o-", ms=2.5, lw=1.0, color=color,
                 label=f"{LABELS.get(c, c)} (APE median {med:.2f} m)")
-    ax.set_xlabel("x [m]")
+    ax.set_xlabel("x [m] (stretched: lateral errors are small)")
     ax.set_ylabel("z [m] (forward)")
-    ax.set_aspect("equal", adjustable="datalim")
     ax.legend(fontsize=8)
     ax.set_title("sequence 09 (synthetic), chained 3-view poses, Sim(3)-aligned", fontsize=9)
     fig.tight_layout()
