@@ -22,6 +22,7 @@ __all__ = [
     "check_floating",
     "check_choice",
     "check_positive",
+    "check_mask",
     "flatten_batch",
 ]
 
@@ -143,6 +144,29 @@ def check_positive(value: float, name: str, *, strict: bool = True) -> None:
     if (strict and not value > 0) or (not strict and not value >= 0):
         kind = "positive" if strict else "non-negative"
         raise ValueError(f"{name}: expected a {kind} value, got {value}")
+
+
+def check_mask(
+    mask: object, name: str, like: torch.Tensor, sizes: dict[str, int], channels: int = 1
+) -> torch.Tensor:
+    """Validate a ``bool`` or ``{0, 1}`` float mask of shape ``(B, 1, H, W)`` (or ``(B, C, H, W)``).
+
+    Returns it as a tensor of ``like``'s dtype (weights). Values are not inspected (that would
+    need a host sync).
+    """
+    check_tensor(mask, name, floating=False)
+    assert isinstance(mask, torch.Tensor)
+    if mask.dtype != torch.bool and not mask.is_floating_point():
+        raise TypeError(f"{name}: expected a bool or floating-point mask, got dtype {mask.dtype}")
+    if mask.dim() != 4 or mask.shape[1] not in (1, channels):
+        want = "(B, 1, H, W)" if channels == 1 else f"(B, 1 or {channels}, H, W)"
+        raise ValueError(f"{name}: expected shape {want}, got {tuple(mask.shape)}")
+    check_tensor(mask, name, ("B", None, "H", "W"), floating=False, sizes=sizes)
+    if mask.device != like.device:
+        raise ValueError(
+            f"{name}: expected device {like.device} (as the other inputs), got {mask.device}"
+        )
+    return mask.to(like.dtype)
 
 
 def flatten_batch(x: torch.Tensor, event_dims: int) -> tuple[torch.Tensor, torch.Size]:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import torch
 
-from geomloss._checks import check_choice, check_tensor
+from geomloss._checks import check_choice, check_mask, check_tensor
 from geomloss.photometric import masked_mean, photometric_error
 from geomloss.se3 import se3_inverse
 from geomloss.warp import inverse_warp
@@ -27,19 +27,6 @@ __all__ = [
     "depth_consistency_loss",
     "multiview_consistency_loss",
 ]
-
-
-def _mask_weight(mask: object, name: str, like: torch.Tensor, sizes: dict[str, int]):
-    """A ``bool`` or ``{0,1}`` float ``(B, 1, H, W)`` mask as weights of ``like``'s dtype."""
-    check_tensor(mask, name, ("B", 1, "H", "W"), floating=False, sizes=sizes)
-    assert isinstance(mask, torch.Tensor)
-    if mask.dtype != torch.bool and not mask.is_floating_point():
-        raise TypeError(f"{name}: expected a bool or floating-point mask, got dtype {mask.dtype}")
-    if mask.device != like.device:
-        raise ValueError(
-            f"{name}: expected device {like.device} (as the other inputs), got {mask.device}"
-        )
-    return mask.to(like.dtype)
 
 
 def _check_scale(scale: object, name: str, B: int, like: torch.Tensor) -> torch.Tensor:
@@ -107,7 +94,7 @@ def scale_ratio(
     sizes: dict[str, int] = {}
     check_tensor(depth_target, "depth_target", ("B", 1, "H", "W"), sizes=sizes)
     check_tensor(depth_warped, "depth_warped", ("B", 1, "H", "W"), like=depth_target, sizes=sizes)
-    w = _mask_weight(mask, "mask", depth_target, sizes)
+    w = check_mask(mask, "mask", depth_target, sizes)
     keep = w != 0
     zero = torch.zeros_like(depth_target)
     num = (torch.where(keep, depth_target, zero) * w).sum(dim=(1, 2, 3))
@@ -178,7 +165,7 @@ def depth_consistency_loss(
         depth_source_warped, "depth_source_warped", ("B", 1, "H", "W"), like=depth_target,
         sizes=sizes,
     )
-    w = _mask_weight(mask, "mask", depth_target, sizes)
+    w = check_mask(mask, "mask", depth_target, sizes)
     check_choice(variant, "variant", ("mean_aligned", "projected"))
     check_choice(reduction, "reduction", ("mean", "none"))
     keep = w != 0
@@ -284,7 +271,7 @@ def multiview_consistency_loss(
     d1 = _check_scale(scale_1, "scale_1", B, image_1) * depth_1
     d3 = _check_scale(scale_3, "scale_3", B, image_1) * depth_3
     extra = [
-        None if m is None else _mask_weight(m, n, image_1, sizes)
+        None if m is None else check_mask(m, n, image_1, sizes)
         for m, n in ((mask_1, "mask_1"), (mask_3, "mask_3"))
     ]
     T_13 = se3_inverse(T_31)

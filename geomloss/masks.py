@@ -25,8 +25,7 @@ import math
 
 import torch
 
-from geomloss._checks import check_tensor
-from geomloss.photometric import _check_mask
+from geomloss._checks import check_mask, check_tensor
 
 __all__ = ["error_percentile_mask", "gradient_percentile_mask", "composite_mask"]
 
@@ -42,7 +41,7 @@ def _check_percent(value: object, name: str) -> float:
 def _check_valid(valid: torch.Tensor | None, like: torch.Tensor, sizes: dict[str, int]):
     if valid is None:
         return None
-    return _check_mask(valid, "valid", like, sizes) != 0
+    return check_mask(valid, "valid", like, sizes) != 0
 
 
 def _rank(n: int, percent: float) -> int:

@@ -13,35 +13,12 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from geomloss._checks import check_choice, check_tensor
+from geomloss._checks import check_choice, check_mask, check_tensor
 
 __all__ = ["ssim", "photometric_error", "smoothness_loss", "masked_mean"]
 
 C1 = 0.01**2
 C2 = 0.03**2
-
-
-def _check_mask(
-    mask: object, name: str, like: torch.Tensor, sizes: dict[str, int], channels: int = 1
-) -> torch.Tensor:
-    """Validate a ``bool`` or ``{0, 1}`` float mask of shape ``(B, 1, H, W)`` (or ``(B, C, H, W)``).
-
-    Returns it as a tensor of ``like``'s dtype (weights). Values are not inspected (that would
-    need a host sync).
-    """
-    check_tensor(mask, name, floating=False)
-    assert isinstance(mask, torch.Tensor)
-    if mask.dtype != torch.bool and not mask.is_floating_point():
-        raise TypeError(f"{name}: expected a bool or floating-point mask, got dtype {mask.dtype}")
-    if mask.dim() != 4 or mask.shape[1] not in (1, channels):
-        want = "(B, 1, H, W)" if channels == 1 else f"(B, 1 or {channels}, H, W)"
-        raise ValueError(f"{name}: expected shape {want}, got {tuple(mask.shape)}")
-    check_tensor(mask, name, ("B", None, "H", "W"), floating=False, sizes=sizes)
-    if mask.device != like.device:
-        raise ValueError(
-            f"{name}: expected device {like.device} (as the other inputs), got {mask.device}"
-        )
-    return mask.to(like.dtype)
 
 
 def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Tensor:
@@ -260,7 +237,7 @@ def masked_mean(
     dims = (1, 2, 3) if per_image else (0, 1, 2, 3)
     if mask is None:
         return x.mean(dim=dims)
-    w = _check_mask(mask, "mask", x, sizes, channels=x.shape[1])
+    w = check_mask(mask, "mask", x, sizes, channels=x.shape[1])
     num = (torch.where(w != 0, x, torch.zeros_like(x)) * w).sum(dim=dims)
     count = w.sum(dim=dims) * (x.shape[1] // w.shape[1])
     # Where the mask is empty the numerator is exactly 0; dividing by 1 there keeps 0/0 (and its

@@ -66,3 +66,19 @@ def test_flatten_batch_round_trip() -> None:
     flat, batch = flatten_batch(x, 2)
     assert flat.shape == (6, 4, 4) and batch == (2, 3)
     assert torch.equal(flat.reshape(batch + flat.shape[1:]), x)
+
+
+def test_check_mask_accepts_bool_and_float_and_names_the_argument() -> None:
+    from geomloss._checks import check_mask
+
+    like = torch.zeros(2, 3, 4, 5, dtype=torch.float64)
+    w = check_mask(torch.ones(2, 1, 4, 5, dtype=torch.bool), "valid", like, {})
+    assert w.dtype == torch.float64
+    check_mask(torch.ones(2, 3, 4, 5), "mask", like, {}, channels=3)
+    with pytest.raises(TypeError, match="valid: expected a bool or floating-point mask"):
+        check_mask(torch.ones(2, 1, 4, 5, dtype=torch.long), "valid", like, {})
+    with pytest.raises(ValueError, match=r"valid: expected shape \(B, 1, H, W\), got \(2, 3, 4, 5\)"):
+        check_mask(torch.ones(2, 3, 4, 5, dtype=torch.bool), "valid", like, {})
+    sizes = {"B": 2, "H": 4, "W": 5}
+    with pytest.raises(ValueError, match="valid: expected shape"):
+        check_mask(torch.ones(2, 1, 4, 6, dtype=torch.bool), "valid", like, sizes)
