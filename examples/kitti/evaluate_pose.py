@@ -86,16 +86,19 @@ def predict_sequence(
         ``T_12 (K, 4, 4)``, ``T_32 (K, 4, 4)`` (K = frames - 2, float64) and the pose network's
         mean inference time per snippet (= per target frame) in seconds.
     """
-    frames = torch.stack([read_rgb(p, *size) for p in image_paths]).to(device)
-    K = len(frames) - 2
+    K = len(image_paths) - 2
     if K < 1:
-        raise ValueError(f"image_paths: expected at least 3 frames, got {len(frames)}")
+        raise ValueError(f"image_paths: expected at least 3 frames, got {len(image_paths)}")
     T12, T32, seconds = [], [], 0.0
     pose = model.pose
-    pose(frames[None, :3])  # warm-up (first-call allocations are not inference time)
     for s in range(0, K, batch_size):
-        idx = torch.arange(s, min(s + batch_size, K), device=device)
+        e = min(s + batch_size, K)
+        # Frames s .. e+1 only: a whole KITTI sequence at 128x416 would be ~1 GB in memory.
+        frames = torch.stack([read_rgb(p, *size) for p in image_paths[s : e + 2]]).to(device)
+        idx = torch.arange(e - s, device=device)
         snippets = torch.stack([frames[idx], frames[idx + 1], frames[idx + 2]], dim=1)
+        if s == 0:
+            pose(snippets[:1])  # warm-up (first-call allocations are not inference time)
         _sync(device)
         t0 = time.perf_counter()
         a, b = pose(snippets)
