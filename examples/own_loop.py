@@ -1,6 +1,6 @@
 """Use geomloss in your own training loop: your networks, geomloss's objective.
 
-Run ``python -m examples.own_loop`` (about a minute on a laptop CPU). The data is a toy snippet
+Run ``python -m examples.own_loop`` (150 steps, about 35 s of CPU time). The data is a toy snippet
 made with the library itself: a textured wall 8 m ahead, the camera moving 0.3 m forward per
 frame, frames 1 and 3 rendered from the target frame 2 by ``inverse_warp``, and exact sparse
 matches. The documentation page "Use geomloss in your own training loop" walks through it.

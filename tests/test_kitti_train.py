@@ -154,6 +154,13 @@ def test_nonfinite_guard_stops_after_k_in_a_row(tiny, tmp_path, monkeypatch) -> 
         train_mod.train(args)
 
 
+def test_cli_exit_code_after_k_nonfinite_steps(tiny, tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(train_mod, "forward_losses", _poisoned(set(range(1, 100)), "loss"))
+    argv = _args(tiny["dump"], tmp_path / "cli", "--config", "baseline", "--steps", "5",
+                 "--max-nonfinite", "2", "--no-tensorboard")
+    assert train_mod.main(argv) == 3
+
+
 def test_torchrun_two_processes(tiny, tmp_path) -> None:
     out = tmp_path / "ddp"
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
