@@ -14,7 +14,7 @@
 5. prints one side-by-side table and writes ``results.md``, ``results.json`` and the plots
    ``demo_depth.png``, ``demo_trajectory.png``, ``demo_training.png`` under ``--out``.
 
-Everything is deterministic given ``--seed``; re-running reuses the data and the finished runs
+Every stage is seeded by ``--seed``; re-running reuses the data and the finished runs
 (delete ``--out`` to start over). The numbers are whatever a few hundred CPU steps give: a
 smoke-scale comparison, not the paper's KITTI result.
 """
