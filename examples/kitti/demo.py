@@ -286,7 +286,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                    help="rendered image size")
     p.add_argument("--size", type=int, nargs=2, default=(64, 208), metavar=("H", "W"),
                    help="training resolution")
-    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--steps", type=int, default=200)
     p.add_argument("--batch-size", type=int, default=2)
     p.add_argument("--resnet", type=int, default=18, choices=(18, 34, 50))
     p.add_argument("--configs", nargs="+", default=["baseline", "mask"])

@@ -36,7 +36,7 @@ test drive)::
     splits/eigen/test_files.txt                       test drive, frames 1 .. n-2, side "l"
     splits/eigen_zhou/train_files.txt                 training drive, frames 1 .. n-2 minus val
     splits/eigen_zhou/val_files.txt                   every 10th of those frames
-    gt/<drv>/%010d.npz      depth (H, W) float16: camera-z depth of image_02, 0 = sky;
+    gt/<drv>/%010d.npz      depth (H, W) float16: camera-z depth of image_02, 0 = sky or > 1 km;
                             moving (H, W) bool: pixels of image_02 that see a moving car
     gt/<drv>/trajectory.npz times (n,), T_w_imu, T_w_velo, T_w_cam0 (rectified), T_w_cam2,
                             T_w_cam3 (n, 4, 4), K_02, K_03 (3, 3), gain_02, gain_03 (n,),
@@ -75,6 +75,7 @@ except ImportError:  # pragma: no cover
     tqdm = None
 
 FULL_SIZE = (375, 1242)
+GT_MAX_DEPTH = 1000.0  # metres; farther dense GT is stored as 0 (float16 overflows at 65504)
 DATE = "2011_09_26"
 TRAIN_DRIVE, TEST_DRIVE = 1, 2
 ODOMETRY_SEQUENCES = {"00": TRAIN_DRIVE, "09": TEST_DRIVE}
@@ -333,7 +334,11 @@ def _render_frame(task: tuple[int, int]) -> int:
         cv2.imwrite(str(ddir / f"image_0{c}" / "data" / f"{i:010d}.png"), img[..., ::-1],
                     [cv2.IMWRITE_PNG_COMPRESSION, 1])
         if c == 2:
-            np.savez(gtdir / f"{i:010d}.npz", depth=depth.astype(np.float16), moving=moving)
+            # float16 ends at 65504: grazing ground rays far beyond any sensor range would
+            # overflow to inf, so they are stored as 0 (no ground truth), like the sky.
+            far = ~(depth < GT_MAX_DEPTH)
+            gt = np.where(far, 0.0, depth).astype(np.float16)
+            np.savez(gtdir / f"{i:010d}.npz", depth=gt, moving=moving)
     scan = _scene.cast_lidar(drive.scene, t, poses["T_w_velo"][i], st["elevation"],
                              st["azimuths"], 120.0, s_hint)
     scan.tofile(ddir / "velodyne_points" / "data" / f"{i:010d}.bin")
