@@ -123,8 +123,12 @@ def _blob_centroid(image: np.ndarray) -> tuple[float, float]:
     return float((image * xs).sum() / image.sum()), float((image * ys).sum() / image.sum())
 
 
-@pytest.mark.parametrize("factor", [0.5, 0.25, 2.0])
-@pytest.mark.parametrize("method", ["interpolate", "cv2_linear", "cv2_area"])
+# cv2's INTER_AREA upsamples nearest-like, so it is checked for downsampling only.
+@pytest.mark.parametrize(
+    ("factor", "method"),
+    [(f, m) for f in (0.5, 0.25, 2.0) for m in ("interpolate", "cv2_linear", "cv2_area")
+     if not (m == "cv2_area" and f > 1)],
+)
 def test_scale_intrinsics_against_an_actual_resize(factor, method):
     """Render a point's image (a wide Gaussian blob), resize it, find the blob again."""
     import cv2
@@ -147,8 +151,6 @@ def test_scale_intrinsics_against_an_actual_resize(factor, method):
     elif method == "cv2_linear":
         resized = cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
     else:
-        if factor > 1:
-            pytest.skip("INTER_AREA upsampling is nearest-like")
         resized = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
     cx, cy = _blob_centroid(resized)
     K2 = scale_intrinsics(K, size[0] / W, size[1] / H)
