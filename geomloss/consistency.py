@@ -5,11 +5,11 @@ paper therefore compares the target depth ``D_t`` with the source depth warped i
 view, ``D~ = D_s(p_s)``, after aligning their means over the valid pixels (Eq. 8), and checks
 the two outer frames of a 3-view snippet against each other through the chained pose
 ``T_31 = T_32 · T_12⁻¹`` (Eq. 9; the paper prints the product in the opposite order, which is the
-camera-pose convention, see the "Losses" docs page and :func:`geomloss.se3.triplet_pose`).
+camera-pose convention, see the "Losses" docs page and `triplet_pose`).
 
-Nothing is recomputed across terms: :func:`scale_ratio` is exposed so that an objective
-computes ``s_12`` and ``s_32`` once and passes them to both :func:`depth_consistency_loss`
-(``scale=``) and :func:`multiview_consistency_loss` (``scale_1=``, ``scale_3=``).
+Nothing is recomputed across terms: `scale_ratio` is exposed so that an objective
+computes ``s_12`` and ``s_32`` once and passes them to both `depth_consistency_loss`
+(``scale=``) and `multiview_consistency_loss` (``scale_1=``, ``scale_3=``).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def _check_scale(scale: object, name: str, B: int, like: torch.Tensor) -> torch.
 
 
 def normalize_depth(depth: torch.Tensor) -> torch.Tensor:
-    r"""Mean-normalise each depth map, :math:`D \leftarrow D / \operatorname{mean}(D)` (Eq. 8).
+    r"""Mean-normalise each depth map, $D \leftarrow D / \operatorname{mean}(D)$ (Eq. 8).
 
     Removes the per-image scale before the consistency terms. The mean is clamped at the dtype's
     smallest normal number, so an all-zero map stays 0 instead of becoming NaN.
@@ -68,9 +68,10 @@ def scale_ratio(
 ) -> torch.Tensor:
     r"""Mean ratio that aligns a warped depth to the target depth over a mask (Eq. 8).
 
-    .. math::
-        s = \frac{\operatorname{mean}(D_t \circ M)}{\operatorname{mean}(\tilde D \circ M)}
-          = \frac{\sum_p M(p) D_t(p)}{\sum_p M(p) \tilde D(p)}
+    $$
+    s = \frac{\operatorname{mean}(D_t \circ M)}{\operatorname{mean}(\tilde D \circ M)}
+    = \frac{\sum_p M(p) D_t(p)}{\sum_p M(p) \tilde D(p)}
+    $$
 
     per image. An empty mask (or a zero denominator) gives ``s = 1`` with a zero, finite
     gradient (double-where). Values outside the mask are never read, so the zeros that the
@@ -116,35 +117,37 @@ def depth_consistency_loss(
 
     ``variant="mean_aligned"`` (the paper's, the objective's default):
 
-    .. math::
-        L_{depth} = \frac{1}{|M|}\sum_{p \in M} \big| s\,\tilde D(p) - D_t(p) \big|,
-        \qquad s = \frac{\operatorname{mean}(D_t \circ M)}{\operatorname{mean}(\tilde D \circ M)}
+    $$
+    L_{depth} = \frac{1}{|M|}\sum_{p \in M} \big| s\,\tilde D(p) - D_t(p) \big|,
+    \qquad s = \frac{\operatorname{mean}(D_t \circ M)}{\operatorname{mean}(\tilde D \circ M)}
+    $$
 
-    with :math:`\tilde D = D_s(p_s)` the source depth sampled at the target pixels' projections.
+    with $\tilde D = D_s(p_s)$ the source depth sampled at the target pixels' projections.
     It is invariant to the scale of the source depth and scales linearly with the target depth.
     It is not geometrically exact: it compares depths measured in two different camera frames,
     so it is 0 for a rigid scene only when the motion does not change depths (e.g. sideways).
 
     ``variant="projected"`` (SC-SfMLearner's geometry-consistency, exact for any rigid motion)
-    compares :math:`\tilde D` with the depth :math:`z_s` of the target points in the source frame
+    compares $\tilde D$ with the depth $z_s$ of the target points in the source frame
     (``WarpResult.projected_depth``), normalised to be scale-free and bounded in ``[0, 1]``:
 
-    .. math::
-        L = \frac{1}{|M|}\sum_{p \in M} \frac{|\tilde D(p) - z_s(p)|}{\tilde D(p) + z_s(p)}
+    $$
+    L = \frac{1}{|M|}\sum_{p \in M} \frac{|\tilde D(p) - z_s(p)|}{\tilde D(p) + z_s(p)}
+    $$
 
-    (a pixel with :math:`\tilde D + z_s \le 0`, possible only outside a valid mask, gives 0).
+    (a pixel with $\tilde D + z_s \le 0$, possible only outside a valid mask, gives 0).
 
     Args:
         depth_target: ``(B, 1, H, W)`` target depth ``D_t``.
         depth_source_warped: ``(B, 1, H, W)`` ``D~``, the source depth resampled into the target
-            view (the depth channel of the same :func:`~geomloss.warp.inverse_warp` call that
+            view (the depth channel of the same `inverse_warp` call that
             synthesises the image).
         mask: ``(B, 1, H, W)`` ``bool`` or ``{0, 1}`` float, e.g. ``WarpResult.valid``.
         variant: ``"mean_aligned"`` or ``"projected"``.
         projected_depth: ``(B, 1, H, W)`` ``z_s``; required by ``"projected"``.
-        scale: precomputed :func:`scale_ratio` ``(B,)`` (or a number) for ``"mean_aligned"``;
+        scale: precomputed `scale_ratio` ``(B,)`` (or a number) for ``"mean_aligned"``;
             ``None`` computes it here. Passing it avoids recomputing ``s`` when the objective
-            also needs it for :func:`multiview_consistency_loss`.
+            also needs it for `multiview_consistency_loss`.
         reduction: ``"mean"`` (masked mean; 0 with zero gradient for an empty mask) or ``"none"``
             (the ``(B, 1, H, W)`` per-pixel map, 0 outside the mask).
 
@@ -212,21 +215,22 @@ def multiview_consistency_loss(
 
     With target frame 2, ``T_31 = triplet_pose(T_12, T_32) = T_32 · T_12⁻¹`` maps frame-1 points
     into frame 3 (and ``T_13 = T_31⁻¹``). The depths are first brought to the target's scale,
-    ``D̄_1 = s_12 D_1`` and ``D̄_3 = s_32 D_3`` (the :func:`scale_ratio` of the pairs (2, 1) and
+    ``D̄_1 = s_12 D_1`` and ``D̄_3 = s_32 D_3`` (the `scale_ratio` of the pairs (2, 1) and
     (2, 3), passed in as ``scale_1``, ``scale_3``), then frame 3 is warped into frame 1:
 
-    .. math::
-        L_{1 \leftarrow 3} = \frac{1}{|M_{13}|}\sum_{p \in M_{13}}
-            \Big(\alpha |I_1 - \tilde I_1^{(3)}| + (1-\alpha) L_{SSIM}(I_1, \tilde I_1^{(3)})
-            + |\bar D_1 - \bar D_1^{(3)}|\Big)(p)
+    $$
+    L_{1 \leftarrow 3} = \frac{1}{|M_{13}|}\sum_{p \in M_{13}}
+    \Big(\alpha |I_1 - \tilde I_1^{(3)}| + (1-\alpha) L_{SSIM}(I_1, \tilde I_1^{(3)})
+    + |\bar D_1 - \bar D_1^{(3)}|\Big)(p)
+    $$
 
     and the same with 1 and 3 swapped; the loss is the **sum** of the two directions. Like
     Eq. 8, the depth part compares depths measured in two camera frames and vanishes on a rigid
     scene only when the motion keeps depths; ``variant="projected"`` replaces it by the exact
-    :math:`|\bar D_1^{(3)} - z_3| / (\bar D_1^{(3)} + z_3)` with :math:`z_3` the depth of frame
-    1's points in frame 3 (as in :func:`depth_consistency_loss`). Each
+    $|\bar D_1^{(3)} - z_3| / (\bar D_1^{(3)} + z_3)$ with $z_3$ the depth of frame
+    1's points in frame 3 (as in `depth_consistency_loss`). Each
     direction resamples the image and the depth of its source frame in **one**
-    :func:`~geomloss.warp.inverse_warp` call (channels stacked). ``M_13`` is that warp's
+    `inverse_warp` call (channels stacked). ``M_13`` is that warp's
     ``valid`` (in bounds and in front of the camera), times ``mask_1`` (``mask_3`` for the
     other direction) when given.
 

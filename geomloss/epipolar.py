@@ -102,8 +102,8 @@ def essential_matrix(T_st: torch.Tensor) -> torch.Tensor:
     r"""Essential matrix ``E = [t]x R`` of a relative pose (paper Eq. 6).
 
     For ``T_st = [R | t]`` mapping target points into the source frame, ``X_s = R X_t + t``, the
-    calibrated rays satisfy the epipolar constraint :math:`x_s^\top E x_t = 0` with
-    :math:`E = [t]_\times R`. (The authors' code builds :math:`R [t]_\times`, which is the
+    calibrated rays satisfy the epipolar constraint $x_s^\top E x_t = 0$ with
+    $E = [t]_\times R$. (The authors' code builds $R [t]_\times$, which is the
     essential matrix of the inverse convention and not the right one here.)
 
     Args:
@@ -132,9 +132,10 @@ def symmetric_epipolar_distance(
 ) -> torch.Tensor:
     r"""Symmetric epipolar distance of each match (paper Eq. 6, corrected).
 
-    .. math::
-        d = |x_s^\top E x_t| \left(\frac{1}{\|(E x_t)_{1:2}\|}
-            + \frac{1}{\|(E^\top x_s)_{1:2}\|}\right)
+    $$
+    d = |x_s^\top E x_t| \left(\frac{1}{\|(E x_t)_{1:2}\|}
+    + \frac{1}{\|(E^\top x_s)_{1:2}\|}\right)
+    $$
 
     the sum of the distances of ``x_s`` to the epipolar line ``E x_t`` and of ``x_t`` to the
     line ``E^T x_s``. With ``units="calibrated"`` (the paper's text) ``x = K^{-1} p~`` and the
@@ -205,8 +206,8 @@ def epipolar_loss(
 ) -> torch.Tensor:
     r"""Symmetric epipolar loss: mean distance over the valid matches (paper Eq. 6).
 
-    :math:`L_{epi} = \frac{1}{|V|}\sum_{i \in V} d_i` with ``d`` from
-    :func:`symmetric_epipolar_distance`. Invalid (padding) matches are replaced by a harmless
+    $L_{epi} = \frac{1}{|V|}\sum_{i \in V} d_i$ with ``d`` from
+    `symmetric_epipolar_distance`. Invalid (padding) matches are replaced by a harmless
     point before the distance is computed, so garbage or NaN padding never reaches the gradient.
 
     Args:
@@ -267,10 +268,11 @@ def reprojection_loss(
 ) -> torch.Tensor:
     r"""Re-projection error of the matches through the predicted depth and pose (paper Eq. 7).
 
-    .. math::
-        r = \big\| \pi\big(K_s (R\, \hat D_t(p)\, K_t^{-1} \tilde p + t)\big) - p' \big\|_2
+    $$
+    r = \big\| \pi\big(K_s (R\, \hat D_t(p)\, K_t^{-1} \tilde p + t)\big) - p' \big\|_2
+    $$
 
-    in source pixels, with :math:`\hat D_t(p)` the target depth bilinearly sampled at the
+    in source pixels, with $\hat D_t(p)$ the target depth bilinearly sampled at the
     (non-integer) target match ``p`` and ``p'`` the source match. (The paper prints
     ``||[R|t] D p - p'||``, omitting the projection ``pi``; the residual is 2-D.) Matches whose
     point lands behind the source camera (``z_s <= 1e-3``) are excluded from the mean and get a

@@ -4,7 +4,7 @@ Per image: drop the pixels whose photometric error is above the ``σ_e``-th perc
 pixels whose image-gradient magnitude is in the top ``100 − σ_g`` per cent, and multiply with the
 warp's validity mask. Percentiles are taken over each image's *valid* pixels with the
 nearest-rank rule, and thresholds are computed without gradient (the masks are ``bool``), so a
-loss reduced over the mask with :func:`geomloss.photometric.masked_mean` stays differentiable in
+loss reduced over the mask with `masked_mean` stays differentiable in
 the selected pixels.
 
 Thresholds come from ``torch.kthvalue`` on a flattened per-image view (linear time;
@@ -141,7 +141,7 @@ def error_percentile_mask(
 
     Args:
         error: per-pixel error ``(B, 1, H, W)``, e.g. from
-            :func:`geomloss.photometric.photometric_error`.
+            `photometric_error`.
         percentile: ``σ_e`` in ``[0, 100]``.
         valid: ``bool`` / ``{0, 1}`` float ``(B, 1, H, W)``; the percentile is taken over the valid
             pixels only and the result is ``False`` outside them. ``None``: all pixels.
@@ -208,15 +208,15 @@ def composite_mask(
 ) -> torch.Tensor:
     r"""The paper's composite mask: low error **and** strong gradient **and** valid (DESIGN §4.7).
 
-    .. math::
-
-        M = [\,e \le P_{\sigma_e}(e)\,]
-            \cdot [\,|\nabla \bar I| \ge P^{\downarrow}_{100-\sigma_g}(|\nabla \bar I|)\,]
-            \cdot M_{\text{valid}},
+    $$
+    M = [\,e \le P_{\sigma_e}(e)\,]
+    \cdot [\,|\nabla \bar I| \ge P^{\downarrow}_{100-\sigma_g}(|\nabla \bar I|)\,]
+    \cdot M_{\text{valid}},
+    $$
 
     with ``P`` the nearest-rank percentile over the image's valid pixels and ``P↓`` the same rank
-    counted from the largest value, i.e. :func:`error_percentile_mask` ``∧``
-    :func:`gradient_percentile_mask` ``∧ valid``, both percentiles taken per image over the
+    counted from the largest value, i.e. `error_percentile_mask` ``∧``
+    `gradient_percentile_mask` ``∧ valid``, both percentiles taken per image over the
     valid pixels, without gradient. With the defaults (90, 90) at most about 10 % of the valid
     pixels remain.
 

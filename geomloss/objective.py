@@ -1,19 +1,19 @@
 r"""The paper's total loss for a 3-view snippet, assembled from the individual terms (Eq. 10).
 
-.. math::
+$$
+L = \alpha L_{pixel} + (1-\alpha) L_{SSIM} + \beta L_{smooth}
++ \gamma_1 L_{epi} + \gamma_2 L_{reproj} + \mu_1 L_{depth} + \mu_2 L_{multi}
+$$
 
-    L = \alpha L_{pixel} + (1-\alpha) L_{SSIM} + \beta L_{smooth}
-        + \gamma_1 L_{epi} + \gamma_2 L_{reproj} + \mu_1 L_{depth} + \mu_2 L_{multi}
-
-with :math:`\alpha = 0.15, \beta = 0.1, \gamma_1 = \gamma_2 = 0.001, \mu_1 = \mu_2 = 0.1`.
-:class:`ObjectiveConfig` holds the weights and the switches (its defaults are the paper's full
-method); :data:`ABLATIONS` names one configuration per row of the paper's ablation table; and
-:func:`snippet_losses` computes every enabled term and the total.
+with $\alpha = 0.15, \beta = 0.1, \gamma_1 = \gamma_2 = 0.001, \mu_1 = \mu_2 = 0.1$.
+`ObjectiveConfig` holds the weights and the switches (its defaults are the paper's full
+method); `ABLATIONS` names one configuration per row of the paper's ablation table; and
+`snippet_losses` computes every enabled term and the total.
 
 The snippet is frames ``(1, 2, 3)`` with target frame 2; the pose network predicts ``T_12`` and
 ``T_32`` (the paper's ``T_{2→1}`` and ``T_{2→3}``: they map target-frame points into the source
 frames). Each source frame is resampled into the target view **once**: its image and, when a
-depth term needs it, its depth are stacked into one :func:`~geomloss.warp.inverse_warp` call,
+depth term needs it, its depth are stacked into one `inverse_warp` call,
 and the warp's mask, pixels and projected depth serve every term of that pair; the mean scale
 ratios ``s_12, s_32`` of the depth term are reused by the multi-view term.
 """
@@ -36,7 +36,7 @@ from geomloss.warp import inverse_warp
 
 __all__ = ["ObjectiveConfig", "ABLATIONS", "TERMS", "snippet_losses"]
 
-#: Names of the terms :func:`snippet_losses` can return, in the order of Eq. 10.
+#: Names of the terms `snippet_losses` can return, in the order of Eq. 10.
 TERMS = (
     "photometric",
     "ssim",
@@ -137,7 +137,7 @@ class ObjectiveConfig:
         return self.use_epipolar or self.use_reprojection
 
     def weights(self) -> dict[str, float]:
-        """The weight of every enabled term, keyed as in :data:`TERMS` (total = Σ w·term)."""
+        """The weight of every enabled term, keyed as in `TERMS` (total = Σ w·term)."""
         w = {"photometric": self.alpha, "ssim": 1.0 - self.alpha, "smoothness": self.beta}
         if self.use_epipolar:
             w["epipolar"] = self.gamma_epipolar
@@ -247,7 +247,7 @@ def snippet_losses(
         valid: ``(B, 2, N)`` bool; ``False`` marks padding.
 
     Returns:
-        dict with one scalar per enabled term (keys from :data:`TERMS`) and ``"total"``
+        dict with one scalar per enabled term (keys from `TERMS`) and ``"total"``
         ``= Σ config.weights()[k] · terms[k]``.
 
     Example:

@@ -24,15 +24,15 @@ C2 = 0.03**2
 def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Tensor:
     r"""Structural similarity map on 3×3 box windows (paper Eqs. 2–3, printed typos corrected).
 
-    .. math::
-
-        \mathrm{SSIM}(x, y) = \frac{(2\mu_x\mu_y + c_1)(2\sigma_{xy} + c_2)}
-                                   {(\mu_x^2 + \mu_y^2 + c_1)(\sigma_x^2 + \sigma_y^2 + c_2)},
-        \qquad c_1 = 0.01^2,\ c_2 = 0.03^2,
+    $$
+    \mathrm{SSIM}(x, y) = \frac{(2\mu_x\mu_y + c_1)(2\sigma_{xy} + c_2)}
+    {(\mu_x^2 + \mu_y^2 + c_1)(\sigma_x^2 + \sigma_y^2 + c_2)},
+    \qquad c_1 = 0.01^2,\ c_2 = 0.03^2,
+    $$
 
     with means, variances and the covariance taken over each 3×3 window with equal weights
     (``σ² = E[x²] − μ²``). This returns the *similarity* (1 for identical windows); the loss
-    ``clamp((1 − SSIM)/2, 0, 1)`` is applied inside :func:`photometric_error`. The paper prints
+    ``clamp((1 − SSIM)/2, 0, 1)`` is applied inside `photometric_error`. The paper prints
     ``μx²μy²`` and ``σx + σy`` in the denominator: with those SSIM(x, x) ≠ 1, so they are typos.
 
     The five local means are computed by a single depthwise box convolution (equal to
@@ -93,14 +93,14 @@ def photometric_error(
 ) -> torch.Tensor:
     r"""Per-pixel photometric error: weighted L1 and SSIM dissimilarity (paper Eqs. 2, 3, 5).
 
-    .. math::
+    $$
+    e(p) = \alpha \,\frac{1}{C}\sum_c |\tilde I_c(p) - I_c(p)|
+    + (1 - \alpha)\,\frac{1}{C}\sum_c
+    \operatorname{clamp}\!\Big(\frac{1 - \mathrm{SSIM}_c(p)}{2}, 0, 1\Big),
+    \qquad \alpha = 0.15.
+    $$
 
-        e(p) = \alpha \,\frac{1}{C}\sum_c |\tilde I_c(p) - I_c(p)|
-             + (1 - \alpha)\,\frac{1}{C}\sum_c
-               \operatorname{clamp}\!\Big(\frac{1 - \mathrm{SSIM}_c(p)}{2}, 0, 1\Big),
-        \qquad \alpha = 0.15.
-
-    Reduce it with :func:`masked_mean` over the warp's validity mask (or the composite mask).
+    Reduce it with `masked_mean` over the warp's validity mask (or the composite mask).
 
     With ``padding="valid"`` SSIM exists only where the 3×3 window fits; the returned map still
     has the image's shape ``(B, 1, H, W)`` and is aligned with it (interior pixel ``(i, j)`` is
@@ -112,7 +112,7 @@ def photometric_error(
         target: the target image ``I`` ``(B, C, H, W)``.
         synthesized: the synthesized (warped) view ``Ĩ`` ``(B, C, H, W)``.
         alpha: weight of the L1 term in ``[0, 1]``.
-        padding: SSIM border handling, ``"reflect"`` or ``"valid"`` (see :func:`ssim`).
+        padding: SSIM border handling, ``"reflect"`` or ``"valid"`` (see `ssim`).
 
     Returns:
         the error map ``(B, 1, H, W)``, ≥ 0.
@@ -150,11 +150,11 @@ def smoothness_loss(
 ) -> torch.Tensor:
     r"""Edge-aware first-order smoothness of a mean-normalised disparity (paper Eq. 4).
 
-    .. math::
-
-        \bar d = d / \operatorname{mean}(d), \qquad
-        L_s = \operatorname{mean}\big(|\partial_x \bar d|\, e^{-\frac1C\sum_c|\partial_x I_c|}\big)
-            + \operatorname{mean}\big(|\partial_y \bar d|\, e^{-\frac1C\sum_c|\partial_y I_c|}\big),
+    $$
+    \bar d = d / \operatorname{mean}(d), \qquad
+    L_s = \operatorname{mean}\big(|\partial_x \bar d|\, e^{-\frac1C\sum_c|\partial_x I_c|}\big)
+    + \operatorname{mean}\big(|\partial_y \bar d|\, e^{-\frac1C\sum_c|\partial_y I_c|}\big),
+    $$
 
     with forward differences (``∂x`` over the ``H × (W−1)`` horizontal pairs, ``∂y`` over the
     ``(H−1) × W`` vertical ones, each mean over its own pairs and the batch) and the mean of
@@ -204,10 +204,10 @@ def masked_mean(
 ) -> torch.Tensor:
     r"""Mean of ``x`` over the pixels of ``mask`` (the reduction of Eqs. 5, 8, 9).
 
-    .. math::
-
-        \operatorname{mean}_M(x) = \frac{\sum_p M(p)\, x(p)}{\sum_p M(p)},
-        \quad \text{and } 0 \text{ when } \textstyle\sum_p M(p) = 0,
+    $$
+    \operatorname{mean}_M(x) = \frac{\sum_p M(p)\, x(p)}{\sum_p M(p)},
+    \quad \text{and } 0 \text{ when } \textstyle\sum_p M(p) = 0,
+    $$
 
     over all pixels and channels (a ``(B, 1, H, W)`` mask applies to every channel). An empty
     mask gives exactly 0 with a zero, finite gradient. Values outside the mask are never

@@ -174,8 +174,10 @@ def _pose_from_entries(
 def so3_exp(omega: torch.Tensor) -> torch.Tensor:
     r"""Rotation matrix of an axis-angle vector (Rodrigues' formula).
 
-    .. math:: R = I + \frac{\sin\theta}{\theta} K + \frac{1-\cos\theta}{\theta^2} K^2,
-              \quad K = [\omega]_\times,\ \theta = \|\omega\|.
+    $$
+    R = I + \frac{\sin\theta}{\theta} K + \frac{1-\cos\theta}{\theta^2} K^2,
+    \quad K = [\omega]_\times,\ \theta = \|\omega\|.
+    $$
 
     Small angles use Taylor series of the coefficients (exact gradient at the identity).
 
@@ -207,21 +209,21 @@ def _log_switch(dtype: torch.dtype) -> float:
 
 
 def so3_log(R: torch.Tensor) -> torch.Tensor:
-    r"""Axis-angle vector of a rotation matrix, principal range :math:`\|\omega\| \in [0, \pi]`.
+    r"""Axis-angle vector of a rotation matrix, principal range $\|\omega\| \in [0, \pi]$.
 
-    With :math:`c = (\operatorname{tr} R - 1)/2 = \cos\theta` and the skew part
-    :math:`s = \operatorname{vee}(R - R^\top)/2 = \sin\theta\, n`:
+    With $c = (\operatorname{tr} R - 1)/2 = \cos\theta$ and the skew part
+    $s = \operatorname{vee}(R - R^\top)/2 = \sin\theta\, n$:
 
-    * generic angles: :math:`\theta = \operatorname{atan2}(\|s\|, c)`,
-      :math:`\omega = \theta/\|s\| \cdot s` (never ``acos``, whose derivative is infinite at
-      :math:`\pm 1`);
-    * small angles (:math:`\|s\|^2` below a dtype-dependent switch, :math:`c > 0`):
-      :math:`\theta/\sin\theta` as the series of :math:`\arcsin(y)/y` in :math:`\|s\|^2`;
-    * near and at :math:`\pi` (:math:`c \le -1/2`): the axis is the normalised column of the
-      symmetric part :math:`(R + R^\top)/2 - cI = (1-c)\, n n^\top` with the largest diagonal
-      entry (pytorch3d / Sophus), its sign chosen so that :math:`n \cdot s \ge 0`, and
-      :math:`\theta = \operatorname{atan2}(n \cdot s, c)`. At exactly :math:`\pi` both
-      :math:`\pm\pi n` are valid logarithms; one of them is returned.
+    * generic angles: $\theta = \operatorname{atan2}(\|s\|, c)$,
+      $\omega = \theta/\|s\| \cdot s$ (never ``acos``, whose derivative is infinite at
+      $\pm 1$);
+    * small angles ($\|s\|^2$ below a dtype-dependent switch, $c > 0$):
+      $\theta/\sin\theta$ as the series of $\arcsin(y)/y$ in $\|s\|^2$;
+    * near and at $\pi$ ($c \le -1/2$): the axis is the normalised column of the
+      symmetric part $(R + R^\top)/2 - cI = (1-c)\, n n^\top$ with the largest diagonal
+      entry (pytorch3d / Sophus), its sign chosen so that $n \cdot s \ge 0$, and
+      $\theta = \operatorname{atan2}(n \cdot s, c)$. At exactly $\pi$ both
+      $\pm\pi n$ are valid logarithms; one of them is returned.
 
     Args:
         R: rotation matrices ``(..., 3, 3)``.
@@ -287,11 +289,13 @@ def _so3_log_entries(r: Entries) -> Entries:
 
 
 def se3_exp(xi: torch.Tensor) -> torch.Tensor:
-    r"""Pose matrix of an se(3) tangent vector :math:`\xi = [\rho, \omega]`.
+    r"""Pose matrix of an se(3) tangent vector $\xi = [\rho, \omega]$.
 
-    .. math:: T = \begin{bmatrix} R & V\rho \\ 0 & 1 \end{bmatrix},\quad
-              R = \exp([\omega]_\times),\quad
-              V = I + \frac{1-\cos\theta}{\theta^2}K + \frac{\theta-\sin\theta}{\theta^3}K^2.
+    $$
+    T = \begin{bmatrix} R & V\rho \\ 0 & 1 \end{bmatrix},\quad
+    R = \exp([\omega]_\times),\quad
+    V = I + \frac{1-\cos\theta}{\theta^2}K + \frac{\theta-\sin\theta}{\theta^3}K^2.
+    $$
 
     ``V rho`` is evaluated as ``A rho + B (omega x rho) + C (omega . rho) omega`` with
     ``A = sin t / t``, ``B = (1 - cos t)/t**2``, ``C = (t - sin t)/t**3`` (using
@@ -326,14 +330,16 @@ def se3_exp(xi: torch.Tensor) -> torch.Tensor:
 
 
 def se3_log(T: torch.Tensor) -> torch.Tensor:
-    r"""se(3) tangent vector :math:`[\rho, \omega]` of a pose matrix (principal range).
+    r"""se(3) tangent vector $[\rho, \omega]$ of a pose matrix (principal range).
 
-    .. math:: \omega = \log(R)^\vee,\quad \rho = V^{-1} t,\quad
-              V^{-1} = I - \tfrac12 K + \frac{1}{\theta^2}\Big(1 -
-              \frac{\theta}{2}\cot\frac{\theta}{2}\Big) K^2.
+    $$
+    \omega = \log(R)^\vee,\quad \rho = V^{-1} t,\quad
+    V^{-1} = I - \tfrac12 K + \frac{1}{\theta^2}\Big(1 -
+    \frac{\theta}{2}\cot\frac{\theta}{2}\Big) K^2.
+    $$
 
     The ``K^2`` coefficient is a series below a dtype-dependent angle and finite up to and at
-    ``pi`` (``1/pi^2``). ``omega`` comes from :func:`so3_log` (``|omega| <= pi``).
+    ``pi`` (``1/pi^2``). ``omega`` comes from `so3_log` (``|omega| <= pi``).
 
     Args:
         T: pose matrices ``(..., 4, 4)`` (the last row is not read).
@@ -362,7 +368,7 @@ def se3_log(T: torch.Tensor) -> torch.Tensor:
 
 
 def se3_inverse(T: torch.Tensor) -> torch.Tensor:
-    r"""Closed-form inverse of a pose, :math:`T^{-1} = [R^\top, -R^\top t]`.
+    r"""Closed-form inverse of a pose, $T^{-1} = [R^\top, -R^\top t]$.
 
     ``se3_inverse(T_ab)`` is ``T_ba``. Exact for rigid transforms (no matrix inversion).
 
@@ -387,7 +393,7 @@ def se3_inverse(T: torch.Tensor) -> torch.Tensor:
 
 
 def transform_points(T_ab: torch.Tensor, X_b: torch.Tensor) -> torch.Tensor:
-    r"""Map points from frame ``b`` into frame ``a``: :math:`X_a = R X_b + t`.
+    r"""Map points from frame ``b`` into frame ``a``: $X_a = R X_b + t$.
 
     Args:
         T_ab: poses ``(..., 4, 4)``.
@@ -423,10 +429,10 @@ def transform_points(T_ab: torch.Tensor, X_b: torch.Tensor) -> torch.Tensor:
 
 
 def euler_to_matrix(angles: torch.Tensor) -> torch.Tensor:
-    r"""Rotation matrix of Euler angles in SfMLearner's convention :math:`R = R_x R_y R_z`.
+    r"""Rotation matrix of Euler angles in SfMLearner's convention $R = R_x R_y R_z$.
 
     ``R_z`` is applied to a point first, then ``R_y``, then ``R_x``; each is the usual
-    right-handed elementary rotation (e.g. :math:`R_z = [[c, -s, 0], [s, c, 0], [0, 0, 1]]`).
+    right-handed elementary rotation (e.g. $R_z = [[c, -s, 0], [s, c, 0], [0, 0, 1]]$).
     Equivalent to SciPy's intrinsic ``Rotation.from_euler("XYZ", angles)``.
 
     Args:
@@ -488,9 +494,9 @@ def _matrix_to_euler(R: torch.Tensor) -> torch.Tensor:
 def pose_vec_to_matrix(vec: torch.Tensor, rotation: str = "axis_angle") -> torch.Tensor:
     r"""Pose matrix of a pose-network vector ``[tx, ty, tz, rx, ry, rz]`` (SfMLearner style).
 
-    ``R`` comes from the rotation part (:func:`so3_exp` for ``"axis_angle"``,
-    :func:`euler_to_matrix` for ``"euler"``) and ``t = [tx, ty, tz]`` is used **as is** —
-    this is *not* :func:`se3_exp` (whose translation is ``V rho``).
+    ``R`` comes from the rotation part (`so3_exp` for ``"axis_angle"``,
+    `euler_to_matrix` for ``"euler"``) and ``t = [tx, ty, tz]`` is used **as is** —
+    this is *not* `se3_exp` (whose translation is ``V rho``).
 
     Args:
         vec: ``(..., 6)`` pose vectors.
@@ -519,9 +525,9 @@ def pose_vec_to_matrix(vec: torch.Tensor, rotation: str = "axis_angle") -> torch
 
 
 def matrix_to_pose_vec(T: torch.Tensor, rotation: str = "axis_angle") -> torch.Tensor:
-    r"""Inverse of :func:`pose_vec_to_matrix`: ``[tx, ty, tz, rx, ry, rz]`` of a pose.
+    r"""Inverse of `pose_vec_to_matrix`: ``[tx, ty, tz, rx, ry, rz]`` of a pose.
 
-    For ``"axis_angle"`` the rotation part is :func:`so3_log` (norm in ``[0, pi]``); for
+    For ``"axis_angle"`` the rotation part is `so3_log` (norm in ``[0, pi]``); for
     ``"euler"`` it is the ``R = Rx Ry Rz`` decomposition with ``ry`` in ``[-pi/2, pi/2]`` and
     ``rx, rz`` in ``(-pi, pi]`` (at gimbal lock, ``|ry| = pi/2``, ``rz = 0`` is chosen).
 
@@ -545,12 +551,12 @@ def matrix_to_pose_vec(T: torch.Tensor, rotation: str = "axis_angle") -> torch.T
 
 
 def triplet_pose(T_12: torch.Tensor, T_32: torch.Tensor) -> torch.Tensor:
-    r"""Chain the two relative poses of a 3-view snippet: :math:`T_{31} = T_{32} T_{12}^{-1}`.
+    r"""Chain the two relative poses of a 3-view snippet: $T_{31} = T_{32} T_{12}^{-1}$.
 
-    With target frame 2 the pose network gives ``T_12`` (paper: :math:`T_{2\to1}`) and
-    ``T_32`` (:math:`T_{2\to3}`); ``T_31`` maps frame-1 points into frame 3 through frame 2
-    (DESIGN §4.6, paper Eq. 9). **The paper prints** :math:`T_{1\to3} = T_{2\to1}^{-1}
-    T_{2\to3}`, the product in the opposite (camera-pose) convention; with its own Eq. 1 the
+    With target frame 2 the pose network gives ``T_12`` (paper: $T_{2\to1}$) and
+    ``T_32`` ($T_{2\to3}$); ``T_31`` maps frame-1 points into frame 3 through frame 2
+    (DESIGN §4.6, paper Eq. 9). **The paper prints** $T_{1\to3} = T_{2\to1}^{-1}
+    T_{2\to3}$, the product in the opposite (camera-pose) convention; with its own Eq. 1 the
     order implemented here is the correct one: ``transform_points(T_31, X_1) ==
     transform_points(T_32, transform_points(se3_inverse(T_12), X_1))``.
 

@@ -42,7 +42,7 @@ _BOUNDS_SLACK = 1e-3
 
 
 class WarpResult(NamedTuple):
-    """Result of :func:`inverse_warp` (an immutable named tuple).
+    """Result of `inverse_warp` (an immutable named tuple).
 
     Attributes:
         image: ``(B, C, H, W)`` the source resampled into the target view.
@@ -196,7 +196,7 @@ def inverse_warp(
         eps: smallest source-frame depth ``z_s`` that is projected.
 
     Returns:
-        :class:`WarpResult` with ``image`` ``(B, C, H, W)``, ``valid`` ``(B, 1, H, W)`` bool,
+        `WarpResult` with ``image`` ``(B, C, H, W)``, ``valid`` ``(B, 1, H, W)`` bool,
         ``pixels`` ``(B, 2, H, W)`` and ``projected_depth`` ``(B, 1, H, W)``.
 
     Example:
@@ -239,9 +239,9 @@ def inverse_warp(
 def sample(tensor: torch.Tensor, pixels: torch.Tensor, padding: str = "zeros") -> torch.Tensor:
     """Bilinearly resample a map at pixel coordinates (e.g. a source depth at ``out.pixels``).
 
-    Same convention as :func:`inverse_warp`: pixel centres at integers, ``grid_sample`` with
+    Same convention as `inverse_warp`: pixel centres at integers, ``grid_sample`` with
     ``align_corners=True`` and ``2x/(W_s − 1) − 1``. Prefer stacking maps into one
-    :func:`inverse_warp` call; use this for maps that are only known later.
+    `inverse_warp` call; use this for maps that are only known later.
 
     Args:
         tensor: ``(B, C, H_s, W_s)`` the map to sample (``H_s, W_s ≥ 2``).

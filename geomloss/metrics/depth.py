@@ -30,7 +30,7 @@ __all__ = [
     "evaluate_make3d",
 ]
 
-#: Names of the metrics returned by :func:`depth_errors`, in the order of the published tables.
+#: Names of the metrics returned by `depth_errors`, in the order of the published tables.
 METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3", "log10")
 
 # Crop fractions of the image size, copied from SfMLearner / monodepth2 (rows top, bottom,
@@ -79,22 +79,22 @@ def _median(x: torch.Tensor) -> torch.Tensor:
 def depth_errors(gt: Any, pred: Any) -> dict[str, float]:
     r"""The standard depth errors between matching ground-truth and predicted depths.
 
-    With :math:`g` the ground truth and :math:`p` the prediction over the :math:`n` given pixels:
+    With $g$ the ground truth and $p$ the prediction over the $n$ given pixels:
 
-    * ``abs_rel`` :math:`= \frac1n\sum |g-p|/g`, ``sq_rel`` :math:`= \frac1n\sum (g-p)^2/g`,
-    * ``rmse`` :math:`= \sqrt{\frac1n\sum (g-p)^2}`,
-      ``rmse_log`` :math:`= \sqrt{\frac1n\sum (\ln g-\ln p)^2}`,
-    * ``a1, a2, a3`` :math:`= \frac1n\,\#\{\max(g/p, p/g) < 1.25^k\}`, k = 1, 2, 3,
-    * ``log10`` :math:`= \frac1n\sum |\log_{10} g-\log_{10} p|` (the Make3D table's metric).
+    * ``abs_rel`` $= \frac1n\sum |g-p|/g$, ``sq_rel`` $= \frac1n\sum (g-p)^2/g$,
+    * ``rmse`` $= \sqrt{\frac1n\sum (g-p)^2}$,
+      ``rmse_log`` $= \sqrt{\frac1n\sum (\ln g-\ln p)^2}$,
+    * ``a1, a2, a3`` $= \frac1n\,\#\{\max(g/p, p/g) < 1.25^k\}$, k = 1, 2, 3,
+    * ``log10`` $= \frac1n\sum |\log_{10} g-\log_{10} p|$ (the Make3D table's metric).
 
-    No masking, scaling or clamping happens here (see :func:`evaluate_depth`).
+    No masking, scaling or clamping happens here (see `evaluate_depth`).
 
     Args:
         gt: ground-truth depths, any shape (typically the 1-D valid pixels), strictly positive.
         pred: predicted depths, the same shape, strictly positive.
 
     Returns:
-        A dict of the eight metrics above (:data:`METRICS`) as Python floats.
+        A dict of the eight metrics above (`METRICS`) as Python floats.
 
     Raises:
         ValueError: shapes differ, no pixels, or a non-positive / non-finite depth.
@@ -131,7 +131,7 @@ def depth_errors(gt: Any, pred: Any) -> dict[str, float]:
 
 
 def median_scale(gt: Any, pred: Any, mask: Any | None = None) -> float:
-    r"""The median-scaling ratio :math:`\mathrm{median}(g)/\mathrm{median}(p)` over valid pixels.
+    r"""The median-scaling ratio $\mathrm{median}(g)/\mathrm{median}(p)$ over valid pixels.
 
     Multiply the prediction by it to resolve the unknown scale of a monocular method. The median
     is NumPy's (mean of the two middle values for an even count), as in the reference code.
@@ -213,7 +213,7 @@ def _crop_mask(
 
 
 def garg_crop(height: int, width: int, device: torch.device | str | None = None) -> torch.Tensor:
-    """Boolean mask ``(H, W)`` of the Garg crop (see :func:`crop_bounds`).
+    """Boolean mask ``(H, W)`` of the Garg crop (see `crop_bounds`).
 
     Args:
         height: image height H.
@@ -232,7 +232,7 @@ def garg_crop(height: int, width: int, device: torch.device | str | None = None)
 
 
 def eigen_crop(height: int, width: int, device: torch.device | str | None = None) -> torch.Tensor:
-    """Boolean mask ``(H, W)`` of the Eigen crop (see :func:`crop_bounds`).
+    """Boolean mask ``(H, W)`` of the Eigen crop (see `crop_bounds`).
 
     Args:
         height: image height H.
@@ -252,7 +252,7 @@ def eigen_crop(height: int, width: int, device: torch.device | str | None = None
 
 @dataclass
 class DepthEvaluation:
-    """Result of :func:`evaluate_depth` / :func:`evaluate_make3d`.
+    """Result of `evaluate_depth` / `evaluate_make3d`.
 
     Attributes:
         mean: each metric averaged over the images (Python floats) — the table's numbers.
@@ -354,7 +354,7 @@ def evaluate_depth(
     For each image: resize the prediction to the ground-truth size (bilinear, half-pixel centres
     as ``cv2.INTER_LINEAR``); valid pixels are ``min_depth < gt < max_depth`` inside the crop;
     with median scaling the prediction is multiplied by ``median(gt)/median(pred)`` over the
-    valid pixels **before** it is clamped to ``[min_depth, cap]``; then :func:`depth_errors`.
+    valid pixels **before** it is clamped to ``[min_depth, cap]``; then `depth_errors`.
     The reported numbers are the per-image metrics averaged over images (not over pixels).
 
     Standard settings: ``cap=80`` (default; valid ``gt < 80``, clamp at 80), the 50 m variant
@@ -376,7 +376,7 @@ def evaluate_depth(
         disparity: ``preds`` are disparities: resized first, then inverted (monodepth2 order).
 
     Returns:
-        A :class:`DepthEvaluation` (means, per-image arrays, scaling-ratio statistics).
+        A `DepthEvaluation` (means, per-image arrays, scaling-ratio statistics).
 
     Raises:
         ValueError: mismatched lengths or sizes, an image without valid pixels, bad options.
@@ -454,7 +454,7 @@ def evaluate_make3d(
     r"""Make3D depth evaluation (DESIGN §5.2), image by image, then averaged.
 
     The 55×305 laser ground truth is cut to its middle ``gt_rows`` = 21 rows (rows 17–37), which
-    cover the 2:1 centre crop the network saw (:func:`make3d_center_crop`); the prediction is
+    cover the 2:1 centre crop the network saw (`make3d_center_crop`); the prediction is
     resized to that 21×305 grid by nearest neighbour; valid ``min_depth < gt < max_depth``
     (0 < gt < 70); median scaling, then the prediction is clamped to ``[clamp_min, max_depth]``.
     The Make3D table reports ``abs_rel``, ``sq_rel``, ``rmse`` and ``log10``; the other metrics
@@ -471,7 +471,7 @@ def evaluate_make3d(
         clamp_min: lower clamp of the prediction.
 
     Returns:
-        A :class:`DepthEvaluation`.
+        A `DepthEvaluation`.
 
     Example:
         >>> import numpy as np

@@ -96,7 +96,7 @@ def _scalar_or_array(t: torch.Tensor) -> float | np.ndarray:
 def relative_poses_from_absolute(T_w_s: Any, T_w_t: Any) -> np.ndarray:
     r"""Relative target→source motions from camera-to-world poses: T_st = inv(T_w_s) · T_w_t.
 
-    This is the pose network's output convention (the paper's :math:`T_{t\to s}`, Eq. 1): it maps
+    This is the pose network's output convention (the paper's $T_{t\to s}$, Eq. 1): it maps
     points of the target frame ``t`` into the source frame ``s``; its translation is the target
     camera's centre in source coordinates. KITTI odometry ``poses/XX.txt`` are camera-to-world.
     Leading dims broadcast, so ``relative_poses_from_absolute(T_w[k], T_w[k:k + 5])`` is a
@@ -149,16 +149,16 @@ def _check_snippets(gt: Any, pred: Any) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def snippet_ate(gt: Any, pred: Any) -> float | np.ndarray:
-    r"""SfMLearner's snippet "ATE": :math:`\sqrt{\sum_i \|s\,\hat p_i - g_i\|^2}\,/\,N`.
+    r"""SfMLearner's snippet "ATE": $\sqrt{\sum_i \|s\,\hat p_i - g_i\|^2}\,/\,N$.
 
     **This is sqrt(SSE) / N, not an RMSE** (an RMSE divides by N inside the root); it is the
     number every KITTI-odometry 09/10 table since SfMLearner (Zhou et al. 2017) reports, so it is
     kept exactly, including its dependence on the snippet length N (3- and 5-frame numbers are
     not comparable). The definition (DESIGN §5.3, SfMLearner's ``compute_ate``): with positions
     expressed relative to the snippet's first frame, shift the prediction so the first positions
-    coincide, :math:`\hat p = p + (g_0 - p_0)`, scale by
-    :math:`s = \sum g\cdot\hat p / \sum \hat p^2`, then the formula above. No rotation is fitted.
-    For a true RMSE see :func:`snippet_rmse`.
+    coincide, $\hat p = p + (g_0 - p_0)$, scale by
+    $s = \sum g\cdot\hat p / \sum \hat p^2$, then the formula above. No rotation is fitted.
+    For a true RMSE see `snippet_rmse`.
 
     Args:
         gt: ground-truth positions ``(..., N, 3)`` (or poses ``(..., N, 4, 4)``, translations
@@ -183,10 +183,10 @@ def snippet_ate(gt: Any, pred: Any) -> float | np.ndarray:
 
 
 def snippet_rmse(gt: Any, pred: Any, align: str = "scale") -> float | np.ndarray:
-    r"""A true RMSE of snippet positions, :math:`\sqrt{\frac1N \sum_i \|a(p_i) - g_i\|^2}`.
+    r"""A true RMSE of snippet positions, $\sqrt{\frac1N \sum_i \|a(p_i) - g_i\|^2}$.
 
     ``align="scale"`` uses SfMLearner's shift-and-scale alignment (then this equals
-    :func:`snippet_ate` times :math:`\sqrt N`); ``"sim3"`` / ``"se3"`` fit a Umeyama similarity /
+    `snippet_ate` times $\sqrt N$); ``"sim3"`` / ``"se3"`` fit a Umeyama similarity /
     rigid transform per snippet (needs ≥ 3 non-collinear positions, so a straight 3-frame
     snippet raises).
 
@@ -225,7 +225,7 @@ def snippet_rmse(gt: Any, pred: Any, align: str = "scale") -> float | np.ndarray
 @dataclass(frozen=True)
 class Alignment:
     """A similarity transform ``y ≈ scale · rotation · x + translation`` (Sim(3); SE(3) when
-    ``scale == 1``), as returned by :func:`umeyama_alignment`.
+    ``scale == 1``), as returned by `umeyama_alignment`.
 
     Attributes:
         rotation: ``(3, 3)`` NumPy float64 rotation matrix (det +1).
@@ -298,11 +298,11 @@ def _apply(a: Alignment, p: torch.Tensor) -> torch.Tensor:
 def umeyama_alignment(x: Any, y: Any, with_scale: bool = True) -> Alignment:
     r"""Least-squares similarity (or rigid) transform mapping points ``x`` onto ``y`` (Umeyama).
 
-    Minimises :math:`\frac1n\sum_i \|y_i - (c R x_i + t)\|^2` in closed form (Umeyama, *Least-
+    Minimises $\frac1n\sum_i \|y_i - (c R x_i + t)\|^2$ in closed form (Umeyama, *Least-
     squares estimation of transformation parameters between two point patterns*, TPAMI 1991):
-    :math:`\Sigma = \frac1n\sum (y_i-\mu_y)(x_i-\mu_x)^\top = U D V^\top`,
-    :math:`R = U S V^\top` with :math:`S = \mathrm{diag}(1, 1, \det U \det V)` (never a
-    reflection), :math:`c = \mathrm{tr}(DS)/\sigma_x^2`, :math:`t = \mu_y - c R \mu_x`.
+    $\Sigma = \frac1n\sum (y_i-\mu_y)(x_i-\mu_x)^\top = U D V^\top$,
+    $R = U S V^\top$ with $S = \mathrm{diag}(1, 1, \det U \det V)$ (never a
+    reflection), $c = \mathrm{tr}(DS)/\sigma_x^2$, $t = \mu_y - c R \mu_x$.
 
     Args:
         x: source points ``(N, 3)`` (e.g. estimated positions), N ≥ 3.
@@ -310,7 +310,7 @@ def umeyama_alignment(x: Any, y: Any, with_scale: bool = True) -> Alignment:
         with_scale: fit Sim(3) (True) or SE(3) (False, ``scale = 1``).
 
     Returns:
-        An :class:`Alignment` (rotation, translation, scale).
+        An `Alignment` (rotation, translation, scale).
 
     Raises:
         ValueError: shapes differ, fewer than 3 points, NaN/Inf, identical or collinear points
@@ -338,18 +338,18 @@ def umeyama_alignment(x: Any, y: Any, with_scale: bool = True) -> Alignment:
 
 @dataclass(frozen=True)
 class APEResult:
-    """Absolute position error statistics, as returned by :func:`absolute_trajectory_error`.
+    """Absolute position error statistics, as returned by `absolute_trajectory_error`.
 
     Attributes:
-        rmse: :math:`\\sqrt{\\operatorname{mean}(e_i^2)}` in metres.
-        mean: mean of :math:`e_i`.
-        median: median of :math:`e_i` (the paper's "mAPE", its Table 5).
-        std: population standard deviation of :math:`e_i` (ddof = 0, as evo).
-        max: largest :math:`e_i`.
-        min: smallest :math:`e_i`.
-        errors: per-frame errors :math:`e_i = \\|a(p_i) - g_i\\|`, NumPy ``(N,)``.
-        aligned: the aligned estimated positions :math:`a(p_i)`, NumPy ``(N, 3)``.
-        alignment: the fitted :class:`Alignment` (scale included; identity for ``"none"``).
+        rmse: $\\sqrt{\\operatorname{mean}(e_i^2)}$ in metres.
+        mean: mean of $e_i$.
+        median: median of $e_i$ (the paper's "mAPE", its Table 5).
+        std: population standard deviation of $e_i$ (ddof = 0, as evo).
+        max: largest $e_i$.
+        min: smallest $e_i$.
+        errors: per-frame errors $e_i = \\|a(p_i) - g_i\\|$, NumPy ``(N,)``.
+        aligned: the aligned estimated positions $a(p_i)$, NumPy ``(N, 3)``.
+        alignment: the fitted `Alignment` (scale included; identity for ``"none"``).
 
     Example:
         >>> gt = np.random.default_rng(0).normal(size=(10, 3))
@@ -374,7 +374,7 @@ def absolute_trajectory_error(gt: Any, est: Any, align: str = "sim3") -> APEResu
 
     The estimate is aligned to the ground truth by a Umeyama fit on positions (``"sim3"``, for
     monocular methods whose scale is unknown; ``"se3"``; or ``"none"``), then the per-frame error
-    is :math:`e_i = \|c R p_i + t - g_i\|` and its statistics are returned (the evo definition,
+    is $e_i = \|c R p_i + t - g_i\|$ and its statistics are returned (the evo definition,
     translation part).
 
     Args:
@@ -384,12 +384,12 @@ def absolute_trajectory_error(gt: Any, est: Any, align: str = "sim3") -> APEResu
         align: ``"sim3"`` (default), ``"se3"`` or ``"none"``.
 
     Returns:
-        An :class:`APEResult` (rmse, mean, median, std, max, min, per-frame errors, aligned
+        An `APEResult` (rmse, mean, median, std, max, min, per-frame errors, aligned
         positions, alignment).
 
     Raises:
         ValueError: mismatched lengths, degenerate geometry for the fit (see
-            :func:`umeyama_alignment`), bad ``align``.
+            `umeyama_alignment`), bad ``align``.
 
     Example:
         >>> import numpy as np
@@ -446,17 +446,17 @@ def chain_snippets(T_12: Any, T_32: Any) -> np.ndarray:
 
     **Input format.** Snippet ``k`` (k = 0 … K−1) holds frames ``(k, k+1, k+2)`` with target
     (middle) frame ``k+1``; the pose network's two outputs for it are, in our ``T_st``
-    convention (target → source, DESIGN §2, the paper's :math:`T_{2\to1}` and :math:`T_{2\to3}`):
+    convention (target → source, DESIGN §2, the paper's $T_{2\to1}$ and $T_{2\to3}$):
 
-    * ``T_12[k]`` = :math:`T_{k,\,k+1}` (maps frame k+1 points into frame k),
-    * ``T_32[k]`` = :math:`T_{k+2,\,k+1}` (maps frame k+1 points into frame k+2).
+    * ``T_12[k]`` = $T_{k,\,k+1}$ (maps frame k+1 points into frame k),
+    * ``T_32[k]`` = $T_{k+2,\,k+1}$ (maps frame k+1 points into frame k+2).
 
-    So the motion between consecutive frames :math:`M_i = T_{i,\,i+1}` (i = 0 … K) is predicted
+    So the motion between consecutive frames $M_i = T_{i,\,i+1}$ (i = 0 … K) is predicted
     by snippet i as ``T_12[i]`` and by snippet i−1 as ``inv(T_32[i-1])``. The two predictions of
     every inner motion (i = 1 … K−1) are averaged — rotations at their SO(3) geodesic midpoint
-    :math:`R_a \exp(\tfrac12 \log(R_a^\top R_b))`, translations arithmetically — and the first and
+    $R_a \exp(\tfrac12 \log(R_a^\top R_b))$, translations arithmetically — and the first and
     last motions use their single prediction. The trajectory is
-    :math:`T_{w0} = I`, :math:`T_{w,i+1} = T_{wi} M_i`: frame 0 is the origin, K+2 frames.
+    $T_{w0} = I$, $T_{w,i+1} = T_{wi} M_i$: frame 0 is the origin, K+2 frames.
 
     Args:
         T_12: ``(K, 4, 4)`` (or ``(K, 3, 4)``) first output of each snippet, K ≥ 1.
@@ -464,7 +464,7 @@ def chain_snippets(T_12: Any, T_32: Any) -> np.ndarray:
 
     Returns:
         Camera-to-world poses ``(K + 2, 4, 4)`` (NumPy float64) in the frame of frame 0; feed
-        them to :func:`absolute_trajectory_error` against ground truth.
+        them to `absolute_trajectory_error` against ground truth.
 
     Example:
         >>> import numpy as np
@@ -493,7 +493,7 @@ def chain_snippets(T_12: Any, T_32: Any) -> np.ndarray:
 
 
 def rotation_error(R_gt: Any, R_pred: Any, degrees: bool = False) -> float | np.ndarray:
-    r"""Geodesic rotation error :math:`\|\log(R_{gt}^\top R_{pred})\|` (angle of the residual).
+    r"""Geodesic rotation error $\|\log(R_{gt}^\top R_{pred})\|$ (angle of the residual).
 
     Args:
         R_gt: rotations ``(..., 3, 3)`` or poses ``(..., 4, 4)`` / ``(..., 3, 4)``.

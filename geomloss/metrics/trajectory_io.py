@@ -8,7 +8,7 @@
   starting with ``#`` are comments.
 
 Readers return NumPy float64 arrays of ``(N, 4, 4)`` poses; malformed input raises
-:class:`TrajectoryFormatError` (a ``ValueError``) whose message starts with ``file:line:``.
+`TrajectoryFormatError` (a ``ValueError``) whose message starts with ``file:line:``.
 Writers use Python's shortest round-trip float formatting, so reading back what was written
 gives the same numbers (bit-exact for KITTI; TUM to ~1e-16 through the quaternion).
 """
