@@ -1,9 +1,14 @@
 """Benchmark: forward+backward of the paper's full objective against the baseline objective and
 against the depth network that produces its input.
 
-* ``baseline``: photometric + SSIM + smoothness (``ABLATIONS["baseline"]``).
-* ``full``: every term and the composite mask (``ABLATIONS["mask"]``, the paper's method).
-* ``full_no_mask``: every term, no composite mask (the first training stage).
+* every row of the paper's ablation table (``geomloss.objective.ABLATIONS``), each adding one
+  term to the previous row: ``baseline`` (photometric + SSIM + smoothness), ``epipolar``,
+  ``reprojection``, ``depth_consistency``, ``multiview`` (every term, no composite mask: the
+  first training stage, printed as ``full_no_mask``) and ``mask`` (every term and the composite
+  mask, the paper's method, printed as ``full``); the increments show what each term costs;
+* ``multiview_term``: `geomloss.consistency.multiview_consistency_loss` alone (its two
+  directions 1←3 and 3←1, each an inverse warp with photometric error, SSIM and depth error), to
+  compare with the whole ``baseline``: it is the same amount of view synthesis;
 * ``resnet18``: forward+backward of a ResNet-18 encoder–decoder depth network
   (``examples.kitti.models.DepthNet(18, num_scales=1)``) on the same three frames.
 
@@ -25,8 +30,9 @@ from pathlib import Path
 
 import torch
 
+from geomloss.consistency import multiview_consistency_loss
 from geomloss.objective import ABLATIONS, snippet_losses
-from geomloss.se3 import pose_vec_to_matrix
+from geomloss.se3 import pose_vec_to_matrix, triplet_pose
 
 B, H, W, N = 4, 128, 416, 100
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # for examples.kitti.models
@@ -60,6 +66,19 @@ def _objective_step(name: str, x: dict[str, torch.Tensor]) -> Callable[[], None]
     return step
 
 
+def _multiview_step(x: dict[str, torch.Tensor]) -> Callable[[], None]:
+    def step() -> None:
+        depths = x["depths"].detach().requires_grad_()
+        T = pose_vec_to_matrix(x["vec"].detach().requires_grad_())
+        T_31 = triplet_pose(T[:, 0], T[:, 1])
+        loss = multiview_consistency_loss(
+            x["images"][:, 0], x["images"][:, 2], depths[:, 0], depths[:, 2], T_31, x["K"]
+        )
+        loss.backward()
+
+    return step
+
+
 def _network_step(x: dict[str, torch.Tensor], device: torch.device) -> Callable[[], None]:
     from examples.kitti.models import DepthNet
 
@@ -74,16 +93,16 @@ def _network_step(x: dict[str, torch.Tensor], device: torch.device) -> Callable[
     return step
 
 
+_LABELS = {"multiview": "full_no_mask", "mask": "full"}
+
+
 def run(repeats: int = 20, device: str = "cpu") -> dict[str, float]:
     """Median seconds per forward+backward of each case, interleaved."""
     dev = torch.device(device)
     x = _inputs(dev)
-    cases = {
-        "baseline": _objective_step("baseline", x),
-        "full_no_mask": _objective_step("multiview", x),
-        "full": _objective_step("mask", x),
-        "resnet18": _network_step(x, dev),
-    }
+    cases = {_LABELS.get(row, row): _objective_step(row, x) for row in ABLATIONS}
+    cases["multiview_term"] = _multiview_step(x)
+    cases["resnet18"] = _network_step(x, dev)
     sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
     for fn in cases.values():  # warm-up
         fn()
@@ -109,14 +128,20 @@ def main() -> None:
     med = run(args.repeats, args.device)
     print(f"objective forward+backward, B={B} x 3 frames, 3x{H}x{W}, 1 scale, {N} matches/pair, "
           f"{args.device}, {torch.get_num_threads()} threads, median of {args.repeats}")
+    previous = None
     for name, t in med.items():
-        print(f"  {name:<14} {1e3 * t:8.1f} ms")
+        first = previous is None or name in ("multiview_term", "resnet18")
+        step = "" if first else f"  (+{1e3 * (t - previous):.1f})"
+        print(f"  {name:<18} {1e3 * t:8.1f} ms{step}")
+        previous = t
     r1 = med["full"] / med["baseline"]
     r2 = med["full"] / med["resnet18"]
     ok1, ok2 = "OK" if r1 <= 2.0 else "MISSED", "OK" if r2 <= 0.25 else "MISSED"
     print(f"  full / baseline         = {r1:.2f}x   (target <= 2.0x)  {ok1}")
     print(f"  full / resnet18 fwd+bwd = {r2:.2f}x   (target <= 0.25x) {ok2}")
     print(f"  full_no_mask / baseline = {med['full_no_mask'] / med['baseline']:.2f}x")
+    r3 = med["multiview_term"] / med["baseline"]
+    print(f"  multiview term / baseline = {r3:.2f}x   (full / baseline is at least 1 + this)")
 
 
 if __name__ == "__main__":
