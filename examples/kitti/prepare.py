@@ -63,7 +63,8 @@ __all__ = [
 ]
 
 # The 28 drives of the Eigen test split (the drives of eigen_test_files.txt; SfMLearner ships them
-# as test_scenes_eigen.txt). Training on any frame of these drives leaks test scenes.
+# as test_scenes_eigen.txt). Training on any frame of these drives leaks test scenes. Checked
+# drive by drive against the 697 lines of monodepth2's splits/eigen/test_files.txt.
 EIGEN_TEST_DRIVES: tuple[str, ...] = tuple(
     [f"2011_09_26_drive_{d:04d}" for d in (2, 9, 13, 20, 23, 27, 29, 36, 46, 48, 52, 56, 59, 64,
                                             84, 86, 93, 96, 101, 106, 117)]
