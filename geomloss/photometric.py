@@ -21,6 +21,12 @@ C1 = 0.01**2
 C2 = 0.03**2
 
 
+def _box3(t: torch.Tensor) -> torch.Tensor:
+    """Mean of each 3×3 window, ``(..., H, W) -> (..., H − 2, W − 2)``: ``avg_pool2d(t, 3, 1)``."""
+    rows = t[..., :-2, :] + t[..., 1:-1, :] + t[..., 2:, :]
+    return (rows[..., :-2] + rows[..., 1:-1] + rows[..., 2:]) * (1.0 / 9.0)
+
+
 def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Tensor:
     r"""Structural similarity map on 3×3 box windows (paper Eqs. 2–3, printed typos corrected).
 
@@ -35,8 +41,9 @@ def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Te
     ``clamp((1 − SSIM)/2, 0, 1)`` is applied inside `photometric_error`. The paper prints
     ``μx²μy²`` and ``σx + σy`` in the denominator: with those SSIM(x, x) ≠ 1, so they are typos.
 
-    The five local means are computed by a single depthwise box convolution (equal to
-    ``avg_pool2d(·, 3, 1)``, faster) on the stacked channels ``[x, y, x², y², xy]``.
+    The five local means ``[x, y, x², y², xy]`` are separable 3×3 box sums of shifted views
+    (equal to ``avg_pool2d(·, 3, 1)``, faster), one per moment, so that the moments of an input
+    that needs no gradient (the target image) cost nothing in the backward pass.
 
     Args:
         x: image ``(B, C, H, W)``, values in ``[0, 1]``.
@@ -64,19 +71,17 @@ def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Te
         raise ValueError(
             f"x: padding={padding!r} needs H, W >= {need}, got shape {tuple(x.shape)}"
         )
-    c = x.shape[1]
-    xy = torch.cat([x, y], dim=1)
     if padding == "reflect":
-        # Pad the two images once; squares and products of reflected pixels are the reflected
-        # squares and products, so the moments need no second padding.
-        xy = F.pad(xy, (1, 1, 1, 1), mode="reflect")
-    moments = torch.cat([xy, xy * xy, xy[:, :c] * xy[:, c:]], dim=1)  # [x, y, x², y², xy]
-    # One depthwise 3×3 box convolution computes all five local means. It equals
-    # avg_pool2d(·, 3, 1) but is ~5× faster forward+backward on the CPU (oneDNN depthwise
-    # kernel vs the generic pooling loop) and no slower on GPUs.
-    box = torch.full((5 * c, 1, 3, 3), 1.0 / 9.0, dtype=x.dtype, device=x.device)
-    stats = F.conv2d(moments, box, groups=5 * c)
-    mu_x, mu_y, e_xx, e_yy, e_xy = stats.split(c, dim=1)
+        # Squares and products of reflected pixels are the reflected squares and products, so
+        # padding the two images once pads all five moments.
+        x, y = F.pad(x, (1, 1, 1, 1), mode="reflect"), F.pad(y, (1, 1, 1, 1), mode="reflect")
+    # Each moment gets its own box filter instead of one convolution over the stacked
+    # [x, y, x², y², xy]: the moments of x alone then carry no gradient when x is a fixed target
+    # image, so the backward pass touches three moments, not five. With the separable sums of
+    # shifted views this is 1.4–2.4× faster forward+backward on the CPU than one depthwise
+    # convolution of the stacked moments (benchmarks/bench_photometric.py).
+    mu_x, mu_y, e_xx = _box3(x), _box3(y), _box3(x * x)
+    e_yy, e_xy = _box3(y * y), _box3(x * y)
     mu_xx, mu_yy, mu_xy = mu_x * mu_x, mu_y * mu_y, mu_x * mu_y
     # The denominator is ≥ c1·(c2 − rounding) > 0 for images in [0, 1]: E[x²] − μ² can only go
     # negative by rounding (~1e-7 in float32), far below c2 = 9e-4, so no division by zero.
