@@ -131,7 +131,7 @@ def main() -> None:
     previous = None
     for name, t in med.items():
         first = previous is None or name in ("multiview_term", "resnet18")
-        step = "" if first else f"  (+{1e3 * (t - previous):.1f})"
+        step = "" if first else f"  ({1e3 * (t - previous):+.1f})"
         print(f"  {name:<18} {1e3 * t:8.1f} ms{step}")
         previous = t
     r1 = med["full"] / med["baseline"]

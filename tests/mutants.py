@@ -6,7 +6,7 @@ the tests have lost their teeth, and this script exits 1. The mutants are the mi
 easy to make here: a wrong series coefficient, the paper's printed operand order, an off-by-one
 percentile rank, a lost sign in a hand-written backward pass.
 
-Run from the repository root: ``python tests/mutants.py [-k SUBSTRING]`` (about 3 minutes on two
+Run from the repository root: ``python tests/mutants.py [-k SUBSTRING]`` (about 4 minutes on two
 cores). CI runs it after the test suite. When a target string no longer exists (the code was
 rewritten), the script says which and fails: update the mutant with the code.
 """
