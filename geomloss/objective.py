@@ -27,7 +27,12 @@ import torch
 import torch.nn.functional as F
 
 from geomloss._checks import check_choice, check_tensor
-from geomloss.consistency import depth_consistency_loss, multiview_consistency_loss, scale_ratio
+from geomloss.consistency import (
+    depth_consistency_loss,
+    multiview_consistency_loss,
+    normalize_depth,
+    scale_ratio,
+)
 from geomloss.epipolar import epipolar_loss, reprojection_loss
 from geomloss.masks import composite_mask
 from geomloss.photometric import masked_mean, smoothness_loss, ssim
@@ -81,6 +86,12 @@ class ObjectiveConfig:
         sigma_e: error percentile of the composite mask (90).
         sigma_g: gradient percentile of the composite mask (90).
         smooth_disparity: smooth the disparity ``1/D`` (the authors' code) instead of the depth.
+        normalize_depth: divide every frame's depth by its own mean over the image before any
+            term (the paper, Sec. 3.3 before Eq. 8; `geomloss.consistency.normalize_depth`), at
+            every scale. Every term is then invariant to ``D → c·D`` and the network cannot
+            lower the loss by shrinking the scene; the predicted translations come out in units
+            of the target frame's mean depth. ``False`` keeps the depths as predicted (for
+            networks whose depth is bounded and metric, monodepth2 style).
 
     Example:
         >>> from dataclasses import replace
@@ -109,6 +120,7 @@ class ObjectiveConfig:
     sigma_e: float = 90.0
     sigma_g: float = 90.0
     smooth_disparity: bool = True
+    normalize_depth: bool = True
 
     def __post_init__(self) -> None:
         for name in ("alpha", "beta", "gamma_epipolar", "gamma_reprojection", "mu_depth",
@@ -233,6 +245,9 @@ def snippet_losses(
       of the depth term (Eq. 9; summed over the two directions as in the paper).
 
     With ``num_scales > 1`` every term that depends on the depth is averaged over the scales.
+    With ``config.normalize_depth`` (the default) every frame's depth map of every scale is
+    first divided by its own mean, so every term and the total are invariant to ``D → c·D`` and
+    the translations of ``T_12, T_32`` are read in units of the mean target depth.
 
     Args:
         config: weights and switches.
@@ -282,6 +297,11 @@ def snippet_losses(
         check_tensor(valid, "valid", ("B", 2, "N"), floating=False, dtype=torch.bool, sizes=sizes)
 
     B, C, H, W = sizes["B"], sizes["C"], sizes["H"], sizes["W"]
+    if config.normalize_depth:
+        # Sec. 3.3: the mean of the predicted depth carries no information in monocular
+        # training (only D·t matters), so each frame's map is divided by its own mean at each
+        # scale; without it the depth terms reward shrinking the scene towards min_depth.
+        scales = [normalize_depth(d.flatten(0, 1)).view_as(d) for d in scales]
     target = images[:, 1]
     poses = (T_12, T_32)
     sources = (0, 2)

@@ -38,11 +38,12 @@ def _np(*xs):
     return [x.detach().numpy() for x in xs]
 
 
+@pytest.mark.parametrize("normalize", [True, False])
 @pytest.mark.parametrize("name", ["baseline", "multiview", "mask"])
 @settings(max_examples=3)
 @given(seed=st.integers(0, 2**16))
-def test_matches_numpy_reference(name: str, seed: int) -> None:
-    config = ABLATIONS[name]
+def test_matches_numpy_reference(name: str, normalize: bool, seed: int) -> None:
+    config = replace(ABLATIONS[name], normalize_depth=normalize)
     images, depths, T_12, T_32, K, matches, valid = _inputs(seed)
     terms = snippet_losses(config, images, depths, T_12, T_32, K, matches, valid)
     ref = objective_ref(
@@ -51,6 +52,7 @@ def test_matches_numpy_reference(name: str, seed: int) -> None:
         valid.numpy(),
         set(config.weights()),
         config.use_mask,
+        normalize=normalize,
     )
     assert set(terms) == set(ref)
     for key, value in ref.items():
@@ -140,22 +142,75 @@ def _rigid_scene(dtype=torch.float64, H: int = 24, W: int = 32):
     return images, depths, T_12, T_32, t(K)[None], t(matches)[None], valid
 
 
-def test_rigid_scene_geometric_terms_vanish_and_grow_with_pose_error() -> None:
+def _in_mean_depth_units(T: torch.Tensor, depth_target: torch.Tensor) -> torch.Tensor:
+    """The translation of ``T`` divided by the target's mean depth (the normalised units)."""
+    T = T.clone()
+    T[:, :3, 3] /= depth_target.mean(dim=(1, 2, 3)).view(-1, 1)
+    return T
+
+
+@pytest.mark.parametrize("normalize", [True, False])
+def test_rigid_scene_geometric_terms_vanish_and_grow_with_pose_error(normalize: bool) -> None:
     images, depths, T_12, T_32, K, matches, valid = _rigid_scene()
-    config = ObjectiveConfig(use_mask=False)
+    config = ObjectiveConfig(use_mask=False, normalize_depth=normalize)
+    if normalize:
+        # The truth of the normalised objective: translations in units of the mean target depth.
+        T_12, T_32 = _in_mean_depth_units(T_12, depths[:, 1]), _in_mean_depth_units(T_32, depths[:, 1])
     true = snippet_losses(config, images, depths, T_12, T_32, K, matches, valid)
     assert true["epipolar"] < 1e-9
     # The plane's depth is not bilinear in the pixel coordinates, so sampling it at non-integer
     # matches and warped pixels leaves a residual far below a pixel / a millimetre.
     assert true["reprojection"] < 1e-3 and true["depth"] < 1e-3
     bad_12 = T_12.clone()
-    bad_12[0, :3, 3] += torch.tensor([0.0, 0.08, 0.1], dtype=T_12.dtype)
+    step = torch.tensor([0.0, 0.08, 0.1], dtype=T_12.dtype)
+    bad_12[0, :3, 3] += step / depths[:, 1].mean() if normalize else step
     bad = snippet_losses(config, images, depths, bad_12, T_32, K, matches, valid)
     for key in ("epipolar", "reprojection", "depth", "photometric"):
         assert bad[key] > 10 * true[key] + 1e-6, key
     # The multi-view term is small but not zero under the truth: bilinear resampling of the
     # rendered texture and the border pixels leave a residual; it must still grow clearly.
     assert true["multiview"] < 0.5 * bad["multiview"]
+
+
+@pytest.mark.parametrize("name", list(ABLATIONS))
+@settings(max_examples=4, deadline=None)
+@given(seed=st.integers(0, 2**16), log_c=st.floats(-2.0, 2.0))
+def test_default_objective_is_invariant_to_the_depth_scale(name: str, seed: int, log_c: float) -> None:
+    """Sec. 3.3: with the paper's normalisation every term is blind to ``D → c·D``."""
+    config = ABLATIONS[name]
+    assert config.normalize_depth
+    images, depths, T_12, T_32, K, matches, valid = _inputs(seed)
+    c = 10.0**log_c
+    base = snippet_losses(config, images, depths, T_12, T_32, K, matches, valid)
+    scaled = snippet_losses(config, images, c * depths, T_12, T_32, K, matches, valid)
+    for key, value in base.items():
+        assert scaled[key].item() == pytest.approx(value.item(), rel=1e-5, abs=1e-12), key
+    # Coarser scales too, each normalised by its own mean.
+    two = replace(config, num_scales=2)
+    coarse = depths[..., ::2, ::2] * 1.7
+    a = snippet_losses(two, images, [depths, coarse], T_12, T_32, K, matches, valid)["total"]
+    b = snippet_losses(two, images, [c * depths, c * coarse], T_12, T_32, K, matches, valid)["total"]
+    assert b.item() == pytest.approx(a.item(), rel=1e-5)
+
+
+def test_without_normalisation_the_depth_terms_follow_the_scale() -> None:
+    """The switch off keeps the depths as predicted: scaling depth and translation together
+    leaves the views unchanged but scales the depth-valued terms (the old behaviour)."""
+    config = replace(ABLATIONS["mask"], normalize_depth=False)
+    images, depths, T_12, T_32, K, matches, valid = _inputs(3)
+    base = snippet_losses(config, images, depths, T_12, T_32, K, matches, valid)
+    T_12s, T_32s = T_12.clone(), T_32.clone()
+    T_12s[:, :3, 3] *= 10
+    T_32s[:, :3, 3] *= 10
+    big = snippet_losses(config, images, 10 * depths, T_12s, T_32s, K, matches, valid)
+    for key in ("photometric", "ssim", "smoothness", "epipolar", "reprojection"):
+        assert big[key].item() == pytest.approx(base[key].item(), rel=1e-6), key
+    for key in ("depth", "multiview"):
+        assert big[key].item() > 1.5 * base[key].item(), key
+    normalized = replace(config, normalize_depth=True)
+    a = snippet_losses(normalized, images, depths, T_12, T_32, K, matches, valid)["depth"]
+    b = snippet_losses(normalized, images, 10 * depths, T_12, T_32, K, matches, valid)["depth"]
+    assert b.item() == pytest.approx(a.item(), rel=1e-6)
 
 
 @pytest.mark.parametrize(

@@ -41,9 +41,18 @@ def objective_ref(
     valid: np.ndarray | None,
     terms: set[str],
     use_mask: bool,
+    normalize: bool = True,
 ) -> dict[str, float]:
-    """images (B,3,C,H,W), depths (B,3,1,H,W), T (B,4,4), K (B,3,3), matches (B,2,N,4)."""
+    """images (B,3,C,H,W), depths (B,3,1,H,W), T (B,4,4), K (B,3,3), matches (B,2,N,4).
+
+    ``normalize``: divide each frame's depth map by its own mean first (Sec. 3.3).
+    """
     B = images.shape[0]
+    if normalize:
+        depths = depths.astype(float).copy()
+        for b in range(B):
+            for f in range(3):
+                depths[b, f] = depths[b, f] / np.mean(depths[b, f])
     target, d_t = images[:, 1], depths[:, 1]
     out = {"photometric": 0.0, "ssim": 0.0, "depth": 0.0}
     ratios = []
