@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import time
 from pathlib import Path
 
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 
 from examples.kitti import formats as F
-from examples.kitti.synthetic import SyntheticKitti, generate
+from examples.kitti.synthetic import Inconsistency, SyntheticKitti, _shading, generate, main
 
 H, W = 64, 208
 N = 12
@@ -221,3 +222,210 @@ def test_bad_arguments(tmp_path: Path) -> None:
         generate(tmp_path, frames=2)
     with pytest.raises(ValueError, match="size"):
         generate(tmp_path, frames=3, size=(4, 4))
+
+
+# ---------------------------------------------------------------------------------------------
+# photometric-inconsistency knobs (tiny sets, 6 + 3 frames at 32 x 104, cached per setting)
+# ---------------------------------------------------------------------------------------------
+
+TINY = dict(frames=6, test_frames=3, size=(32, 104), seed=0, lidar_azimuths=256, workers=1)
+TRAJ_KEYS = {"times", "T_w_imu", "T_w_velo", "T_w_cam0", "T_w_cam2", "T_w_cam3", "K_02", "K_03",
+             "gain_02", "gain_03", "T_w_cars"}
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory: pytest.TempPathFactory):
+    """``tiny(**knobs)``: the tiny data set generated with ``Inconsistency(**knobs)``."""
+    cache: dict = {}
+
+    def get(**knobs) -> SyntheticKitti:
+        key = tuple(sorted(knobs.items()))
+        if key not in cache:
+            out = tmp_path_factory.mktemp("inc") / "kitti"
+            cache[key] = generate(out, inconsistency=Inconsistency(**knobs) if knobs else None,
+                                  **TINY)
+        return cache[key]
+
+    return get
+
+
+def _drives(d: SyntheticKitti) -> list[str]:
+    return [d.train_drive, d.test_drive]
+
+
+def _image(d: SyntheticKitti, drive: str, i: int, cam: int = 2) -> np.ndarray:
+    return cv2.imread(str(d.drive_dir(drive) / f"image_0{cam}" / "data" / f"{i:010d}.png"),
+                      cv2.IMREAD_UNCHANGED).astype(np.float64)
+
+
+def _moving_pixels(d: SyntheticKitti) -> list[int]:
+    out = []
+    for drive in _drives(d):
+        for i in range(d.frames[drive]):
+            with np.load(d.gt_frame(drive, i)) as z:
+                out.append(int(z["moving"].sum()))
+    return out
+
+
+def test_inconsistency_default_is_unchanged(tiny, tmp_path: Path) -> None:
+    a = tiny()
+    b = generate(tmp_path / "b", inconsistency=Inconsistency(
+        exposure=None, exposure_gradient=0.0, light_blobs=0.0, cars="default"), **TINY)
+    assert _digest(a.root) == _digest(b.root)
+    for drive in _drives(a):
+        assert set(_traj(a, drive)) == TRAJ_KEYS          # no new arrays in the default
+    rec = json.loads((a.root / "inconsistency.json").read_text())
+    assert rec == {"exposure": None, "exposure_gradient": 0.0, "light_blobs": 0.0,
+                   "cars": "default"}
+    assert Inconsistency(**rec) == Inconsistency()
+
+
+def test_exposure_knob(tiny) -> None:
+    flat = tiny(exposure=0)
+    for drive in _drives(flat):
+        g = _traj(flat, drive)
+        assert (g["gain_02"] == 1.0).all() and (g["gain_03"] == 1.0).all()
+    spread = []
+    for e in (0.1, 0.5, 1.0):
+        d = tiny(exposure=e)
+        logs = []
+        for drive in _drives(d):
+            g = _traj(d, drive)
+            for c in ("gain_02", "gain_03"):
+                assert (g[c] >= 1 / (1 + e) - 1e-12).all() and (g[c] <= 1 + e + 1e-12).all()
+                logs.append(np.log(g[c]))
+            assert not np.allclose(g["gain_02"], g["gain_03"])   # own draws for the right camera
+        spread.append(np.std(np.concatenate(logs)))
+    assert spread[0] < spread[1] < spread[2]
+    # The images follow the gains (the same scene and noise as the constant-gain set).
+    d, drive = tiny(exposure=0.5), flat.train_drive
+    g = _traj(d, drive)["gain_02"]
+    ratio = [_image(d, drive, i).mean() / _image(flat, drive, i).mean() for i in range(6)]
+    assert np.corrcoef(g, ratio)[0, 1] > 0.95
+
+
+def _half_ratio_spread(d: SyntheticKitti) -> float:
+    r = []
+    for drive in _drives(d):
+        for i in range(d.frames[drive]):
+            img = _image(d, drive, i)
+            r.append(np.log(img[:, : img.shape[1] // 2].mean() / img[:, img.shape[1] // 2:].mean()))
+    return float(np.std(r))
+
+
+def _check_shading(d: SyntheticKitti, ref: SyntheticKitti, gradient: float,
+                   key: str) -> None:
+    """Image / reference image is the recorded shading map (unsaturated pixels)."""
+    for drive in _drives(d):
+        rec = _traj(d, drive)
+        for cam in (2, 3):
+            for i in range(d.frames[drive]):
+                a, b = _image(d, drive, i, cam), _image(ref, drive, i, cam)
+                angle = rec[f"ramp_angle_0{cam}"][i] if key == "ramp_angle" else None
+                blobs = rec[f"light_blobs_0{cam}"][i] if key == "light_blobs" else None
+                m = _shading(*d.size, gradient, angle, blobs)[..., None] * np.ones(3)
+                ok = (a > 20) & (a < 235) & (b > 20) & (b < 235)
+                err = np.abs(a[ok] / b[ok] - m[ok])
+                assert np.median(err) < 0.03, (drive, cam, i, np.median(err))
+
+
+def test_exposure_gradient_knob(tiny) -> None:
+    base, ramp = tiny(exposure=0), tiny(exposure=0, exposure_gradient=0.5)
+    assert _half_ratio_spread(ramp) > 2 * _half_ratio_spread(base)
+    for drive in _drives(ramp):
+        a = _traj(ramp, drive)
+        assert set(a) == TRAJ_KEYS | {"ramp_angle_02", "ramp_angle_03"}
+        assert (np.abs(a["ramp_angle_02"]) <= np.pi).all()
+    _check_shading(ramp, base, 0.5, "ramp_angle")
+
+
+def test_light_blobs_knob(tiny) -> None:
+    base, lit = tiny(exposure=0), tiny(exposure=0, light_blobs=0.5)
+    for drive in _drives(lit):
+        b = _traj(lit, drive)["light_blobs_02"]
+        assert b.shape == (lit.frames[drive], 3, 4)
+        assert set(np.abs(b[..., 3]).ravel()) == {0.5}
+        assert ((b[..., 2] >= 0.1 * 104) & (b[..., 2] <= 0.25 * 104)).all()
+    _check_shading(lit, base, 0.0, "light_blobs")
+
+
+def test_knobs_draw_independently(tiny) -> None:
+    both = tiny(exposure=0.5, exposure_gradient=0.3, light_blobs=0.4, cars="many")
+    for drive in _drives(both):
+        a = _traj(both, drive)
+        np.testing.assert_array_equal(a["gain_02"], _traj(tiny(exposure=0.5), drive)["gain_02"])
+        np.testing.assert_array_equal(
+            a["ramp_angle_03"], _traj(tiny(exposure=0, exposure_gradient=0.5), drive)["ramp_angle_03"])
+        np.testing.assert_array_equal(
+            a["light_blobs_02"][..., :3],
+            _traj(tiny(exposure=0, light_blobs=0.5), drive)["light_blobs_02"][..., :3])
+        np.testing.assert_array_equal(a["T_w_imu"], _traj(tiny(), drive)["T_w_imu"])
+
+
+def test_cars_knob(tiny) -> None:
+    default, none, many = tiny(), tiny(cars="none"), tiny(cars="many")
+    assert sum(_moving_pixels(none)) == 0
+    assert sum(_moving_pixels(many)) > 1.1 * sum(_moving_pixels(default)) > 0
+    for drive in _drives(default):
+        g0, gn, gm = _traj(default, drive), _traj(none, drive), _traj(many, drive)
+        n, m = g0["T_w_cars"].shape[:2]
+        assert gn["T_w_cars"].shape == (n, 0, 4, 4) and gm["T_w_cars"].shape == (n, 3 * m, 4, 4)
+        # The rest of the drive is the same, and the static scene looks the same.
+        np.testing.assert_array_equal(gn["T_w_imu"], g0["T_w_imu"])
+        np.testing.assert_array_equal(gm["gain_02"], g0["gain_02"])
+        with np.load(default.gt_frame(drive, 1)) as z0, np.load(none.gt_frame(drive, 1)) as zn:
+            np.testing.assert_array_equal(z0["depth"][~z0["moving"]], zn["depth"][~z0["moving"]])
+        # No car in the ego vehicle's footprint; the cars ahead in its lane stay > 9 m ahead.
+        for i in range(n):
+            T = g0["T_w_imu"][i]
+            loc = (gm["T_w_cars"][i, :, :3, 3] - T[:3, 3]) @ T[:3, :3]   # x forward, y left
+            assert ((np.abs(loc[:, 0]) > 4.2) | (np.abs(loc[:, 1]) > 2.0)).all()
+            assert (loc[np.abs(loc[:, 1]) < 1.0, 0] > 9.0).all()
+
+
+def test_inconsistency_bad_values(tmp_path: Path) -> None:
+    for kw, err, name in (
+            (dict(exposure=-1), ValueError, "exposure: expected a number >= 0, got -1"),
+            (dict(exposure=float("nan")), ValueError, "exposure"),
+            (dict(exposure="0.5"), TypeError, "exposure"),
+            (dict(exposure=True), TypeError, "exposure"),
+            (dict(exposure_gradient=1.0), ValueError, "exposure_gradient"),
+            (dict(exposure_gradient=-0.1), ValueError, "exposure_gradient"),
+            (dict(exposure_gradient=None), TypeError, "exposure_gradient"),
+            (dict(light_blobs=1.5), ValueError, "light_blobs"),
+            (dict(light_blobs=[0.1]), TypeError, "light_blobs"),
+            (dict(cars="lots"), ValueError, "cars"),
+            (dict(cars=3), TypeError, "cars")):
+        with pytest.raises(err, match=f"^{name}"):
+            Inconsistency(**kw)
+    with pytest.raises(TypeError, match="^inconsistency"):
+        generate(tmp_path, frames=3, inconsistency={"exposure": 0.5})
+    assert Inconsistency(exposure=np.float32(0.5), light_blobs=0).light_blobs == 0.0
+
+
+def test_cli_knobs(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "cli"
+    main(["--out", str(out), "--frames", "3", "--test-frames", "3", "--size", "32", "104",
+          "--workers", "1", "--exposure", "0", "--exposure-gradient", "0.3",
+          "--light-blobs", "0.2", "--cars", "none"])
+    rec = json.loads((out / "inconsistency.json").read_text())
+    assert rec == {"exposure": 0.0, "exposure_gradient": 0.3, "light_blobs": 0.2, "cars": "none"}
+    drive = "2011_09_26_drive_0001_sync"
+    with np.load(out / "gt" / drive / "trajectory.npz") as z:
+        assert (z["gain_02"] == 1).all() and z["T_w_cars"].shape[1] == 0
+        assert z["ramp_angle_02"].shape == (3,) and z["light_blobs_03"].shape == (3, 3, 4)
+    with np.load(out / "gt" / drive / "0000000001.npz") as z:
+        assert not z["moving"].any()
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        main(["--out", str(tmp_path / "bad"), "--exposure-gradient", "1.5"])
+    assert "--exposure-gradient: expected a number >= 0 and < 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--out", str(tmp_path / "bad"), "--cars", "lots"])
+    assert not (tmp_path / "bad").exists()
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = capsys.readouterr().out
+    for flag in ("--exposure E", "--exposure-gradient G", "--light-blobs L", "--cars"):
+        assert flag in text
+    assert text.count("(default:") >= 4

@@ -376,6 +376,11 @@ class MovingCars:
     glass: np.ndarray
     tex_off: np.ndarray
 
+    FIELDS = ("s0", "speed", "lane", "paint", "glass", "tex_off")
+
+    def select(self, keep: np.ndarray) -> MovingCars:
+        return MovingCars(*(getattr(self, f)[keep] for f in self.FIELDS))
+
 
 @dataclass
 class Scene:
@@ -401,10 +406,20 @@ class Scene:
         return Boxes.concat([self.static, _car_boxes(x, y, th, c.paint, c.glass, c.tex_off, True)])
 
 
+CAR_MODES = ("default", "none", "many")
+
+
 def build_scene(rng: np.random.Generator, s_min: float, s_max: float, turns: list[tuple],
-                texel_scale: float, ego_s: np.ndarray, ego_t: np.ndarray) -> Scene:
+                texel_scale: float, ego_s: np.ndarray, ego_t: np.ndarray,
+                cars: str = "default", car_rng: np.random.Generator | None = None) -> Scene:
     """Random street: road with the given ``turns`` [(centre s, width, curvature)], buildings,
-    poles, parked cars and moving cars (one ahead in the ego lane, oncoming ones)."""
+    poles, parked cars and moving cars (two ahead in the ego lane, oncoming ones).
+
+    ``cars`` sets the moving traffic: ``"default"``; ``"none"`` (no moving car at all);
+    ``"many"`` (two more cars in front of every default car, at its speed: 3x as many cars in
+    both lanes, see :func:`_platoons`). ``rng`` draws the same values in every mode (the rest
+    of the scene and the drive stay the same); the extra cars of ``"many"`` come from
+    ``car_rng``."""
     ds = 0.25
     s = np.arange(s_min, s_max + ds, ds)
     kappa = np.zeros_like(s)
@@ -501,11 +516,45 @@ def build_scene(rng: np.random.Generator, s_min: float, s_max: float, turns: lis
         v.append(-rng.uniform(7.0, 12.0))
         lane.append(1.75 + rng.uniform(-0.2, 0.2))
     n = len(s0)
-    cars = MovingCars(np.array(s0), np.array(v), np.array(lane), rng.choice(paints, n),
-                      rng.choice(glass, n), rng.uniform(0, 5, (n, 2)))
+    movers = MovingCars(np.array(s0), np.array(v), np.array(lane), rng.choice(paints, n),
+                        rng.choice(glass, n), rng.uniform(0, 5, (n, 2)))
     az = rng.uniform(-np.pi, np.pi)
     sun = np.array([np.cos(0.6) * np.cos(az), np.cos(0.6) * np.sin(az), np.sin(0.6)])
-    return Scene(road, static, cars, bank, ground_tex, sky_tex, sun)
+    if cars == "none":
+        movers = movers.select(np.zeros(n, bool))
+    elif cars == "many":
+        if car_rng is None:
+            raise ValueError('cars="many" needs car_rng')
+        movers = _platoons(car_rng, movers, paints, glass)
+    elif cars != "default":
+        raise ValueError(f"cars: expected one of {CAR_MODES}, got {cars!r}")
+    return Scene(road, static, movers, bank, ground_tex, sky_tex, sun)
+
+
+def _platoons(rng: np.random.Generator, cars: MovingCars, paints: list[int],
+              glass: list[int]) -> MovingCars:
+    """Two more cars in front of each moving car (in its driving direction), at its speed and
+    6.5-9 m apart (centres; cars are 4.2 m long): each default car becomes the last of a platoon
+    of three. In the ego lane the platoon lies beyond the car ahead (which stays >= 9 m ahead of
+    the ego vehicle, so the whole platoon does); oncoming platoons extend towards the ego
+    vehicle, in the other lane. A platoon spans at most 18 m, less than the 25 m by which the
+    default cars of a lane start apart, and no platoon catches up with another: the second car
+    ahead is at least as fast as the first, and the oncoming speeds are reordered (the same
+    values) to grow in magnitude towards the ego vehicle (default traffic has oncoming cars
+    that overtake, and pass through, each other on long drives)."""
+    n = len(cars.s0)
+    cars = cars.select(np.ones(n, bool))   # a copy
+    onc = np.flatnonzero(cars.speed < 0)
+    cars.speed[onc[np.argsort(cars.s0[onc])]] = np.sort(cars.speed[onc])
+    ahead = np.sign(cars.speed)[:, None] * np.cumsum(rng.uniform(6.5, 9.0, (n, 2)), 1)
+    s0 = cars.s0[:, None] + ahead                                                # (n, 2)
+    # Oncoming ones wander +-0.15 m about the default car's lane (which is 1.75 +- 0.2 m).
+    lane = cars.lane[:, None] + (cars.speed < 0)[:, None] * rng.uniform(-0.15, 0.15, (n, 2))
+    m = 2 * n
+    extra = MovingCars(s0.ravel(), np.repeat(cars.speed, 2), lane.ravel(), rng.choice(paints, m),
+                       rng.choice(glass, m), rng.uniform(0, 5, (m, 2)))
+    return MovingCars(*(np.concatenate([getattr(cars, f), getattr(extra, f)])
+                        for f in MovingCars.FIELDS))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -760,9 +809,13 @@ def cast_lidar(scene: Scene, t: float, T_w_v: np.ndarray, elevation: np.ndarray,
 
 
 def camera_response(radiance: np.ndarray, gain: float, vignette: np.ndarray,
-                    noise: np.ndarray | None) -> np.ndarray:
-    """Exposure ``gain``, vignetting (H, W), sensor noise, clipping -> uint8 (H, W, 3)."""
-    img = radiance * (gain * vignette)[..., None]
+                    noise: np.ndarray | None, shading: np.ndarray | None = None) -> np.ndarray:
+    """Exposure ``gain``, vignetting (H, W), an optional further multiplicative ``shading``
+    (H, W) (exposure ramps, light blobs), sensor noise, clipping -> uint8 (H, W, 3)."""
+    if shading is None:
+        img = radiance * (gain * vignette)[..., None]
+    else:
+        img = radiance * (gain * vignette * shading)[..., None]
     if noise is not None:
         img += noise
     return (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)

@@ -6,12 +6,16 @@ real thing, plus the ground truth that real KITTI does not have (dense depth, mo
 masks, exact poses)::
 
     python -m examples.kitti.synthetic --out /tmp/kitti_synth --frames 200 --size 375 1242
+    python -m examples.kitti.synthetic --out /tmp/hard --exposure 0.5 --exposure-gradient 0.3 \
+        --light-blobs 0.3 --cars many
 
 or from Python::
 
-    from examples.kitti.synthetic import generate
+    from examples.kitti.synthetic import Inconsistency, generate
     data = generate("/tmp/kitti_synth", frames=12, size=(64, 208), seed=0)
     data.raw_root, data.test_split, data.gt_dir
+    hard = generate("/tmp/hard", frames=12, size=(64, 208),
+                    inconsistency=Inconsistency(exposure=0.5, light_blobs=0.3, cars="none"))
 
 Layout written under ``out`` (``<date>`` defaults to ``2011_09_26``, ``<drv>`` is
 ``<date>_drive_0001_sync`` for the training drive and ``<date>_drive_0002_sync`` for the
@@ -40,27 +44,43 @@ test drive)::
                             moving (H, W) bool: pixels of image_02 that see a moving car
     gt/<drv>/trajectory.npz times (n,), T_w_imu, T_w_velo, T_w_cam0 (rectified), T_w_cam2,
                             T_w_cam3 (n, 4, 4), K_02, K_03 (3, 3), gain_02, gain_03 (n,),
-                            T_w_cars (n, m, 4, 4) of the moving cars
+                            T_w_cars (n, m, 4, 4) of the moving cars (m = 0: none); only
+                            with the knob on: ramp_angle_0{2,3} (n,) exposure-ramp
+                            directions (rad), light_blobs_0{2,3} (n, 3, 4) blobs (x, y,
+                            sigma in pixels, signed amplitude)
+    inconsistency.json      the Inconsistency knobs (``Inconsistency(**json.load(f))``)
 
 The world frame of ``trajectory.npz`` is the oxts one: East-North-Up axes with the first IMU
 position at the origin, i.e. the frame in which the KITTI devkit / pykitti oxts poses come out
 (``T_w_imu`` of frame 0 has zero translation and the true heading as its rotation).
 The scene: a curved road with lane markings, kerbs and paving, facades with irregular windows,
-brick and posters, poles, parked cars, a car driving ahead in the ego lane and oncoming cars
+brick and posters, poles, parked cars, two cars driving ahead in the ego lane and oncoming cars
 (moving independently of the camera), per-frame exposure changes (smooth drift and
 auto-exposure steps, different for the two cameras), vignetting and sensor noise. Rendering is
 analytic ray casting (ground plane + oriented boxes) with trilinear mip-mapped textures; the
 LiDAR is a 64-beam spinning scanner (+2 deg .. -24.8 deg) ray cast in the same scene and time.
+
+The photometric inconsistency is set by :class:`Inconsistency` (``generate(...,
+inconsistency=...)``, flags ``--exposure``, ``--exposure-gradient``, ``--light-blobs``,
+``--cars``); the defaults are the data above, byte for byte: ``exposure`` (i.i.d. gains within
+[1/(1+e), 1+e] instead of the drift), ``exposure_gradient`` (a linear ramp spanning [1-g, 1+g]
+in a random direction each frame), ``light_blobs`` (3 Gaussian blobs of gain 1 +- l each
+frame), ``cars`` (``"default"``, ``"none"``, ``"many"``: 3x, in platoons of three). Each knob
+has its own random stream per (seed, drive, frame) and applies to both cameras with separate
+draws.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import multiprocessing as mp
+import numbers
 import os
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from datetime import datetime, timedelta
 from pathlib import Path
 
@@ -87,6 +107,70 @@ OXTS_FIELDS = (
 )
 EARTH_RADIUS = 6378137.0
 ORIGIN_LAT, ORIGIN_LON, ORIGIN_ALT = 49.011212804408, 8.4228850417969, 112.83
+LIGHT_BLOBS = 3                     # light / shadow blobs a frame and camera
+LIGHT_BLOB_SIGMA = (0.10, 0.25)     # their standard deviation, fraction of the image width
+# Last entries of the RNG seeds [seed, drive, frame, stream] (frame noise uses 7), and of
+# [seed, drive, stream] for the extra cars: every knob draws from its own stream.
+_STREAM_EXPOSURE, _STREAM_GRADIENT, _STREAM_BLOBS, _STREAM_CARS = 101, 102, 103, 104
+
+
+def _number(name: str, value: object, lo: float, hi: float | None) -> float:
+    """``value`` as a float in [lo, hi) (hi None: no upper bound), else an error naming it."""
+    want = f"a number >= {lo:g}" + ("" if hi is None else f" and < {hi:g}")
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name}: expected {want}, got {value!r} ({type(value).__name__})")
+    v = float(value)
+    if not (math.isfinite(v) and v >= lo and (hi is None or v < hi)):
+        raise ValueError(f"{name}: expected {want}, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class Inconsistency:
+    """Photometric inconsistency of the rendered images (beyond the fixed vignetting and sensor
+    noise). The defaults give the generator's standard data, byte for byte.
+
+    Attributes:
+        exposure: ``None``: the standard per-frame exposure (smooth drift plus auto-exposure
+            steps, left log-gain clipped to +-0.45, the right camera about 6 % darker with its
+            own jitter). A number ``e >= 0``: gains i.i.d. per frame and camera,
+            ``g = exp(log(1 + e) u)``, ``u ~ U(-1, 1)``, so within ``[1 / (1 + e), 1 + e]``
+            (``e = 0``: every gain exactly 1).
+        exposure_gradient: ``g`` in [0, 1): each frame and camera is multiplied by the ramp
+            ``1 + g (cos t x + sin t y) / (|cos t| + |sin t|)``, ``x, y`` in [-1, 1] from the
+            left / top to the right / bottom pixel centres, ``t ~ U(-pi, pi)`` per frame and
+            camera; the ramp spans ``[1 - g, 1 + g]`` (the extremes at two opposite corners, or
+            edges when t is a multiple of pi / 2).
+        light_blobs: ``l`` in [0, 1): each frame and camera is multiplied by 3 Gaussian blobs
+            ``1 +- l exp(-r^2 / (2 s^2))`` (sign random per blob, centre uniform over the
+            image, ``s ~ U(0.10, 0.25) W``): local light and shadow that does not follow the
+            scene.
+        cars: ``"default"`` (two cars ahead in the ego lane, oncoming ones), ``"none"`` (no
+            moving car) or ``"many"`` (two more cars 6.5-9 m apart in front of each default
+            car, at its speed: 3x as many, in both lanes, those in the ego lane still >= 9 m
+            ahead of the ego vehicle; the oncoming speeds are reordered so that no platoon
+            catches up with another).
+
+    Each knob draws from its own random stream of (seed, drive, frame), so turning one on
+    changes neither the scene nor the other knobs' draws.
+    """
+
+    exposure: float | None = None
+    exposure_gradient: float = 0.0
+    light_blobs: float = 0.0
+    cars: str = "default"
+
+    def __post_init__(self) -> None:
+        if self.exposure is not None:
+            object.__setattr__(self, "exposure", _number("exposure", self.exposure, 0.0, None))
+        object.__setattr__(self, "exposure_gradient",
+                           _number("exposure_gradient", self.exposure_gradient, 0.0, 1.0))
+        object.__setattr__(self, "light_blobs", _number("light_blobs", self.light_blobs, 0.0, 1.0))
+        if not isinstance(self.cars, str):
+            raise TypeError(f"cars: expected one of {_scene.CAR_MODES}, got {self.cars!r} "
+                            f"({type(self.cars).__name__})")
+        if self.cars not in _scene.CAR_MODES:
+            raise ValueError(f"cars: expected one of {_scene.CAR_MODES}, got {self.cars!r}")
 
 
 @dataclass(frozen=True)
@@ -235,9 +319,14 @@ class _Drive:
     scene: _scene.Scene
     gain: dict[int, np.ndarray]
     origin: np.ndarray           # first IMU position in the scene frame
+    # Per camera: (n,) exposure-ramp angles and (n, LIGHT_BLOBS, 4) light blobs (x, y, sigma in
+    # pixels, signed amplitude); absent where the knob is off.
+    ramp: dict[int, np.ndarray] = field(default_factory=dict)
+    blobs: dict[int, np.ndarray] = field(default_factory=dict)
 
 
-def _make_drive(seed: int, number: int, n: int, date: str, size: tuple[int, int]) -> _Drive:
+def _make_drive(seed: int, number: int, n: int, date: str, size: tuple[int, int],
+                inc: Inconsistency) -> _Drive:
     rng = np.random.default_rng([seed, number])
     dt = 0.1036 + rng.normal(0.0, 0.0004, n)
     times = np.concatenate([[0.0], np.cumsum(dt[1:])])
@@ -260,7 +349,8 @@ def _make_drive(seed: int, number: int, n: int, date: str, size: tuple[int, int]
              (0.72 * length, width, -sign * rng.uniform(1 / 90, 1 / 45)),
              (length + 70.0, 20.0, sign * rng.uniform(1 / 120, 1 / 60))]
     texel_scale = float(np.clip(2.0 ** np.round(np.log2(FULL_SIZE[1] / size[1])), 1.0, 4.0))
-    scene = _scene.build_scene(rng, -45.0, length + 170.0, turns, texel_scale, s_ego, times)
+    scene = _scene.build_scene(rng, -45.0, length + 170.0, turns, texel_scale, s_ego, times,
+                               inc.cars, np.random.default_rng([seed, number, _STREAM_CARS]))
 
     # Lane keeping with a little sway, suspension pitch / roll and bounce.
     sway_a, sway_f, sway_p = rng.uniform(0.1, 0.25), 1 / rng.uniform(5.0, 9.0), rng.uniform(0, 6.3)
@@ -288,8 +378,56 @@ def _make_drive(seed: int, number: int, n: int, date: str, size: tuple[int, int]
     folder = f"{date}/{date}_drive_{number:04d}_sync"
     stamp0 = datetime(int(date[:4]), int(date[5:7]), int(date[8:10]), 13, 2, 25) + timedelta(
         seconds=float(rng.uniform(0, 1)) + 600 * number)
+    # The draws above are the same whatever the knobs; these come from their own streams.
+    ramp, blobs = _knob_draws(seed, number, n, size, inc, gain)
     return _Drive(number, folder, times, stamp0, s_ego, T, np.stack([roll, pitch, yaw], -1),
-                  scene, gain, pos[0].copy())
+                  scene, gain, pos[0].copy(), ramp, blobs)
+
+
+def _knob_draws(seed: int, number: int, n: int, size: tuple[int, int], inc: Inconsistency,
+                gain: dict[int, np.ndarray]) -> tuple[dict, dict]:
+    """Per-frame draws of the photometric knobs (left camera first, then right, from one
+    stream per knob and frame). Replaces ``gain`` when ``inc.exposure`` is set; returns the
+    ramp angles and light blobs of the cameras (empty where the knob is off)."""
+    H, W = size
+    u, ramp, blobs = [], [], []
+    for i in range(n):
+        if inc.exposure is not None:
+            u.append(np.random.default_rng([seed, number, i, _STREAM_EXPOSURE]).uniform(-1, 1, 2))
+        if inc.exposure_gradient > 0:
+            ramp.append(np.random.default_rng([seed, number, i, _STREAM_GRADIENT])
+                        .uniform(-np.pi, np.pi, 2))
+        if inc.light_blobs > 0:
+            d = np.random.default_rng([seed, number, i, _STREAM_BLOBS]).random((2, LIGHT_BLOBS, 4))
+            lo, hi = LIGHT_BLOB_SIGMA
+            blobs.append(np.stack([d[..., 0] * W - 0.5, d[..., 1] * H - 0.5,   # centre in image
+                                   (lo + (hi - lo) * d[..., 2]) * W,           # sigma (pixels)
+                                   np.where(d[..., 3] < 0.5, -inc.light_blobs, inc.light_blobs)],
+                                  -1))
+    if u:
+        a = np.log1p(inc.exposure)
+        gain[2], gain[3] = np.exp(a * np.array(u)).T
+    return ({c: np.array(ramp)[:, k] for k, c in enumerate((2, 3))} if ramp else {},
+            {c: np.array(blobs)[:, k] for k, c in enumerate((2, 3))} if blobs else {})
+
+
+def _shading(H: int, W: int, gradient: float, angle: float | None,
+             blobs: np.ndarray | None) -> np.ndarray | None:
+    """Multiplicative (H, W) float32 map of an exposure ramp (``gradient``, ``angle``) and
+    light blobs ((k, 4): x, y, sigma in pixels, signed amplitude); None when neither is on."""
+    if angle is None and blobs is None:
+        return None
+    x, y = np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64)[:, None]
+    out = np.ones((H, W), np.float64)
+    if angle is not None:
+        c, s = np.cos(angle), np.sin(angle)
+        k = gradient / (abs(c) + abs(s))
+        out *= 1 + k * c * (2 * x / max(W - 1, 1) - 1) + k * s * (2 * y / max(H - 1, 1) - 1)
+    if blobs is not None:   # separable Gaussians: outer products of 1-D profiles
+        for bx, by, sig, amp in blobs:
+            out *= 1 + amp * (np.exp(-((y - by) ** 2) / (2 * sig * sig))
+                              * np.exp(-((x - bx) ** 2) / (2 * sig * sig)))
+    return out.astype(np.float32)
 
 
 def _poses(drive: _Drive, cal: _Calib) -> dict[str, np.ndarray]:
@@ -330,7 +468,11 @@ def _render_frame(task: tuple[int, int]) -> int:
         rad, depth, moving = _scene.render_view(drive.scene, t, poses[f"T_w_cam{c}"][i], cal.K,
                                                 H, W, s_hint)
         noise = rng.normal(0.0, 1.0 / 255.0, rad.shape).astype(np.float32)
-        img = _scene.camera_response(rad, float(drive.gain[c][i]), st["vignette"][c], noise)
+        shading = _shading(H, W, st["inconsistency"].exposure_gradient,
+                           drive.ramp[c][i] if c in drive.ramp else None,
+                           drive.blobs[c][i] if c in drive.blobs else None)
+        img = _scene.camera_response(rad, float(drive.gain[c][i]), st["vignette"][c], noise,
+                                     shading)
         cv2.imwrite(str(ddir / f"image_0{c}" / "data" / f"{i:010d}.png"), img[..., ::-1],
                     [cv2.IMWRITE_PNG_COMPRESSION, 1])
         if c == 2:
@@ -445,9 +587,12 @@ def _write_text(drive: _Drive, cal: _Calib, poses_o: dict[str, np.ndarray], raw_
     (ddir / "oxts" / "dataformat.txt").write_text(OXTS_DATAFORMAT)
     for k, line in enumerate(_oxts_lines(drive, poses_o["T_w_imu"])):
         (ddir / "oxts" / "data" / f"{k:010d}.txt").write_text(line + "\n")
+    # The knobs' per-frame values only where they are on (default files stay as they were).
+    extra = {f"{key}_0{c}": v[c] for key, v in (("ramp_angle", drive.ramp),
+                                                ("light_blobs", drive.blobs)) for c in v}
     np.savez(gt_dir / Path(drive.folder).name / "trajectory.npz", times=drive.times,
              K_02=cal.P_rect[2][:, :3], K_03=cal.P_rect[3][:, :3], gain_02=drive.gain[2],
-             gain_03=drive.gain[3], T_w_cars=cars, **poses_o)
+             gain_03=drive.gain[3], T_w_cars=cars, **poses_o, **extra)
 
 
 def _write_odometry(data: SyntheticKitti, drives: list[_Drive], cal: _Calib,
@@ -494,7 +639,8 @@ def _write_splits(data: SyntheticKitti, n_train: int, n_test: int) -> None:
 def generate(out_dir: str | os.PathLike, frames: int = 200, seed: int = 0,
              size: tuple[int, int] = FULL_SIZE, test_frames: int | None = None,
              date: str = DATE, workers: int | None = None, lidar_azimuths: int | None = None,
-             progress: bool = False) -> SyntheticKitti:
+             progress: bool = False,
+             inconsistency: Inconsistency | None = None) -> SyntheticKitti:
     """Write a synthetic KITTI-format data set under ``out_dir`` (layout: module docstring).
 
     Args:
@@ -510,6 +656,9 @@ def generate(out_dir: str | os.PathLike, frames: int = 200, seed: int = 0,
             (0.17 deg, about 120k returns a scan as KITTI's HDL-64E) scaled down with the image
             width below 1242 px (at least 256), so tiny test sets stay fast.
         progress: show a tqdm progress bar.
+        inconsistency: the photometric-inconsistency knobs (:class:`Inconsistency`: exposure
+            model, exposure ramps, light blobs, moving cars); None = ``Inconsistency()``, the
+            standard data. Recorded in ``inconsistency.json`` at the root.
 
     Returns:
         A :class:`SyntheticKitti` with the paths and frame counts.
@@ -521,20 +670,26 @@ def generate(out_dir: str | os.PathLike, frames: int = 200, seed: int = 0,
         {'2011_09_26/2011_09_26_drive_0001_sync': 5, '2011_09_26/2011_09_26_drive_0002_sync': 5}
     """
     t_start = time.perf_counter()
+    if inconsistency is None:
+        inconsistency = Inconsistency()
+    elif not isinstance(inconsistency, Inconsistency):
+        raise TypeError("inconsistency: expected an Inconsistency or None, got "
+                        f"{type(inconsistency).__name__}")
     # OpenCV's thread pool does not survive fork (a forked worker would wait for threads that
     # do not exist); the worker processes are the parallelism, so run OpenCV single-threaded.
     cv_threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
         return _generate(out_dir, frames, seed, size, test_frames, date, workers,
-                         lidar_azimuths, progress, t_start)
+                         lidar_azimuths, progress, inconsistency, t_start)
     finally:
         cv2.setNumThreads(cv_threads)
 
 
 def _generate(out_dir: str | os.PathLike, frames: int, seed: int, size: tuple[int, int],
               test_frames: int | None, date: str, workers: int | None,
-              lidar_azimuths: int | None, progress: bool, t_start: float) -> SyntheticKitti:
+              lidar_azimuths: int | None, progress: bool, inc: Inconsistency,
+              t_start: float) -> SyntheticKitti:
     if frames < 3:
         raise ValueError(f"frames must be >= 3 (3-frame snippets), got {frames}")
     test_frames = max(5, frames // 4) if test_frames is None else test_frames
@@ -549,8 +704,9 @@ def _generate(out_dir: str | os.PathLike, frames: int, seed: int, size: tuple[in
     date_dir.mkdir(parents=True, exist_ok=True)
     cal = _calibration((H, W))
     _write_calib(cal, date_dir)
-    drives = [_make_drive(seed, TRAIN_DRIVE, frames, date, (H, W)),
-              _make_drive(seed, TEST_DRIVE, test_frames, date, (H, W))]
+    drives = [_make_drive(seed, TRAIN_DRIVE, frames, date, (H, W), inc),
+              _make_drive(seed, TEST_DRIVE, test_frames, date, (H, W), inc)]
+    (root / "inconsistency.json").write_text(json.dumps(asdict(inc), indent=2) + "\n")
     data = SyntheticKitti(
         root=root, raw_root=raw_root, date=date, calib_dir=date_dir,
         train_drive=drives[0].folder, test_drive=drives[1].folder,
@@ -582,6 +738,7 @@ def _generate(out_dir: str | os.PathLike, frames: int, seed: int, size: tuple[in
     _STATE.clear()
     _STATE.update(drives=drives, poses=poses, cal=cal, raw_root=raw_root, gt_dir=data.gt_dir,
                   seed=seed, elevation=np.deg2rad(LIDAR_ELEVATION_DEG), azimuths=lidar_azimuths,
+                  inconsistency=inc,
                   vignette={2: _vignette(H, W, 0.35), 3: _vignette(H, W, 0.42)})
     tasks = [(k, i) for k, d in enumerate(drives) for i in range(len(d.times))]
     if workers is None:
@@ -628,10 +785,29 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--size", type=int, nargs=2, metavar=("H", "W"), default=list(FULL_SIZE))
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--date", default=DATE)
+    g = ap.add_argument_group("photometric inconsistency (see Inconsistency)")
+    g.add_argument("--exposure", type=float, default=None, metavar="E",
+                   help="per-frame gains i.i.d. within [1/(1+E), 1+E] (0: constant 1) instead "
+                        "of the standard drift + auto-exposure steps (default: %(default)s, "
+                        "the standard model)")
+    g.add_argument("--exposure-gradient", type=float, default=0.0, metavar="G",
+                   help="per-frame linear exposure ramp spanning [1-G, 1+G] in a random "
+                        "direction, 0 <= G < 1 (default: %(default)s)")
+    g.add_argument("--light-blobs", type=float, default=0.0, metavar="L",
+                   help="3 soft light / shadow blobs a frame with gains 1 +- L, 0 <= L < 1 "
+                        "(default: %(default)s)")
+    g.add_argument("--cars", choices=_scene.CAR_MODES, default="default",
+                   help="moving cars: default, none, or many (3x) (default: %(default)s)")
     args = ap.parse_args(argv)
+    try:
+        inc = Inconsistency(exposure=args.exposure, exposure_gradient=args.exposure_gradient,
+                            light_blobs=args.light_blobs, cars=args.cars)
+    except (TypeError, ValueError) as e:   # name the flag, not the field
+        name, _, rest = str(e).partition(":")
+        ap.error(f"--{name.replace('_', '-')}:{rest}")
     d = generate(args.out, frames=args.frames, seed=args.seed, size=tuple(args.size),
                  test_frames=args.test_frames, date=args.date, workers=args.workers,
-                 progress=True)
+                 progress=True, inconsistency=inc)
     total = sum(d.frames.values())
     print(f"wrote {total} frames ({', '.join(f'{k}: {v}' for k, v in d.frames.items())}) at "
           f"{d.size[0]}x{d.size[1]} to {d.root} in {d.seconds:.1f} s")
