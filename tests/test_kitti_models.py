@@ -38,6 +38,27 @@ def test_depth_net_scales_and_range(num_layers: int) -> None:
     assert net.encoder.conv1.weight.grad is not None
 
 
+def test_log_output_is_centred_unbounded_and_never_saturates() -> None:
+    torch.manual_seed(0)
+    net = DepthNet(18, num_scales=2, output="log")
+    x = torch.rand(2, 3, 32, 104)
+    depths = net(x)
+    for d in depths:
+        # Unit geometric mean per image: the offset the normalised objective cannot see is fixed.
+        torch.testing.assert_close(d.log().mean(dim=(1, 2, 3)), torch.zeros(2), atol=1e-5, rtol=0)
+    torch.testing.assert_close(net.forward_disp(x)[0], 1.0 / depths[0])
+    # A huge offset of the last convolution (a sigmoid would be flat there) changes nothing.
+    with torch.no_grad():
+        net.dispconv[0].conv.bias += 100.0
+    shifted = net(x)[0]
+    torch.testing.assert_close(shifted, depths[0], rtol=1e-3, atol=1e-3)
+    shifted.std().backward()
+    assert torch.isfinite(net.dispconv[0].conv.weight.grad).all()
+    assert net.dispconv[0].conv.weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="output"):
+        DepthNet(18, output="linear")
+
+
 def test_depth_net_bad_inputs() -> None:
     net = DepthNet(18, num_scales=1)
     with pytest.raises(ValueError, match="images"):

@@ -113,12 +113,16 @@ def _positions(T: np.ndarray) -> np.ndarray:
     return T[..., :3, 3]
 
 
-def evaluate_sequence(T_12: np.ndarray, T_32: np.ndarray, T_w: np.ndarray) -> dict[str, Any]:
+def evaluate_sequence(
+    T_12: np.ndarray, T_32: np.ndarray, T_w: np.ndarray, ape: bool = True
+) -> dict[str, Any]:
     """Snippet ATE (3 and 5 frames) and full-trajectory APE of one sequence's predictions.
 
     Args:
         T_12, T_32: ``(K, 4, 4)`` predictions of snippets ``(k, k+1, k+2)``, k = 0..K-1.
         T_w: ``(K + 2, 4, 4)`` ground-truth camera-to-world poses.
+        ape: also chain the snippets and score the trajectory (Sim(3) APE); off for an
+            estimate on a straight line, whose Sim(3) alignment is degenerate.
     """
     K = len(T_12)
     if len(T_w) != K + 2:
@@ -142,18 +146,20 @@ def evaluate_sequence(T_12: np.ndarray, T_32: np.ndarray, T_w: np.ndarray) -> di
         gt5 = relative_poses_from_absolute(T_w[idx5[:, :1]], T_w[idx5])
         ate5 = np.atleast_1d(snippet_ate(_positions(gt5), _positions(pred5)))
         out.update(ate5_mean=float(ate5.mean()), ate5_std=float(ate5.std()), ate5_count=ate5.size)
+    if not ape:
+        return out
     est = chain_snippets(T_12, T_32)
     gt = relative_poses_from_absolute(T_w[:1], T_w)  # frame 0 at the origin, as the estimate
-    ape = absolute_trajectory_error(_positions(gt), _positions(est), align="sim3")
+    res = absolute_trajectory_error(_positions(gt), _positions(est), align="sim3")
     out["ape"] = {
-        "median": ape.median,
-        "rmse": ape.rmse,
-        "mean": ape.mean,
-        "std": ape.std,
-        "max": ape.max,
-        "scale": float(ape.alignment.scale),
+        "median": res.median,
+        "rmse": res.rmse,
+        "mean": res.mean,
+        "std": res.std,
+        "max": res.max,
+        "scale": float(res.alignment.scale),
     }
-    out["_trajectory"] = {"gt": _positions(gt), "aligned": ape.aligned, "errors": ape.errors}
+    out["_trajectory"] = {"gt": _positions(gt), "aligned": res.aligned, "errors": res.errors}
     return out
 
 

@@ -111,11 +111,18 @@ class DepthNet(nn.Module):
         pretrained: load ImageNet weights from the local torch hub cache (never downloads;
             raises ``FileNotFoundError`` if they are absent).
         num_scales: number of output scales (1..4); scale ``s`` has resolution ``H/2^s``.
-        min_depth, max_depth: the depth range the sigmoid disparity maps to.
+        min_depth, max_depth: the depth range the sigmoid disparity maps to (``output="sigmoid"``).
+        output: ``"sigmoid"`` (monodepth2: a bounded sigmoid disparity mapped to
+            ``[min_depth, max_depth]``) or ``"log"`` (the last convolution is the log-depth,
+            ``depth = exp(x)``, unbounded). Under the paper's depth normalisation the loss is
+            blind to the depth's scale, so nothing keeps a bounded disparity away from its flat
+            ends: it drifts there and saturates (a constant map, zero gradient). The log output
+            cannot saturate; it is centred per image (unit geometric mean), since its offset
+            carries no information under the normalisation and could only overflow.
 
     Input ``(B, 3, H, W)`` images in ``[0, 1]`` with ``H, W`` multiples of 8; output a list of
-    ``num_scales`` depth maps ``(B, 1, H/2^s, W/2^s)``. :meth:`forward_disp` returns the sigmoid
-    disparities instead.
+    ``num_scales`` depth maps ``(B, 1, H/2^s, W/2^s)``. :meth:`forward_disp` returns the
+    disparities instead (sigmoid: in ``[0, 1]``; log: ``1 / depth``).
 
     Example:
         >>> net = DepthNet(18, num_scales=2)
@@ -130,11 +137,15 @@ class DepthNet(nn.Module):
         num_scales: int = 4,
         min_depth: float = 0.1,
         max_depth: float = 100.0,
+        output: str = "sigmoid",
     ) -> None:
         super().__init__()
         if not 1 <= num_scales <= 4:
             raise ValueError(f"num_scales: expected 1..4, got {num_scales}")
+        if output not in ("sigmoid", "log"):
+            raise ValueError(f"output: expected 'sigmoid' or 'log', got {output!r}")
         self.num_scales, self.min_depth, self.max_depth = num_scales, min_depth, max_depth
+        self.output = output
         self.encoder = _resnet(num_layers, pretrained)
         del self.encoder.fc  # unused; DDP would otherwise complain about parameters without grad
         enc = [64, 64, 128, 256, 512] if num_layers < 50 else [64, 256, 512, 1024, 2048]
@@ -159,8 +170,8 @@ class DepthNet(nn.Module):
         f4 = e.layer4(f3)  # H/32
         return [f0, f1, f2, f3, f4]
 
-    def forward_disp(self, images: torch.Tensor) -> list[torch.Tensor]:
-        """Sigmoid disparities in ``[0, 1]``, a list over scales (finest first)."""
+    def _raw(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """The last convolution's outputs, a list over scales (finest first)."""
         if images.ndim != 4 or images.shape[1] != 3:
             raise ValueError(f"images: expected shape (B, 3, H, W), got {tuple(images.shape)}")
         H, W = images.shape[-2:]
@@ -179,10 +190,24 @@ class DepthNet(nn.Module):
                 x = torch.cat([x, feats[i - 1]], dim=1)
             x = self.upconv[i][1](x)
             if i < self.num_scales:
-                disps[i] = torch.sigmoid(self.dispconv[i](x))
+                disps[i] = self.dispconv[i](x)
         return disps
 
+    def _log_depths(self, images: torch.Tensor) -> list[torch.Tensor]:
+        # The scale is free (the objective normalises it away), so the log-depth is centred per
+        # image: exp never overflows however far the offset would drift, and the depth has unit
+        # geometric mean.
+        return [x - x.mean(dim=(1, 2, 3), keepdim=True) for x in self._raw(images)]
+
+    def forward_disp(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """Disparities, a list over scales (finest first): sigmoid in ``[0, 1]`` or ``1/depth``."""
+        if self.output == "log":
+            return [torch.exp(-x) for x in self._log_depths(images)]
+        return [torch.sigmoid(x) for x in self._raw(images)]
+
     def forward(self, images: torch.Tensor) -> list[torch.Tensor]:
+        if self.output == "log":
+            return [torch.exp(x) for x in self._log_depths(images)]
         return [disp_to_depth(d, self.min_depth, self.max_depth) for d in self.forward_disp(images)]
 
 
@@ -264,12 +289,14 @@ def build_model(
     rotation: str = "axis_angle",
     min_depth: float = 0.1,
     max_depth: float = 100.0,
+    depth_output: str = "sigmoid",
+    pose_scale: float = 0.01,
 ) -> SfMModel:
     """The :class:`SfMModel` of a training run's settings (what checkpoints store)."""
     channels = {"paper": PAPER_POSE_CHANNELS, "sfmlearner": SFMLEARNER_POSE_CHANNELS}
     if pose_channels not in channels:
         raise ValueError(f"pose_channels: expected 'paper' or 'sfmlearner', got {pose_channels!r}")
     return SfMModel(
-        DepthNet(num_layers, pretrained, num_scales, min_depth, max_depth),
-        PoseNet(channels[pose_channels], rotation),
+        DepthNet(num_layers, pretrained, num_scales, min_depth, max_depth, depth_output),
+        PoseNet(channels[pose_channels], rotation, pose_scale),
     )

@@ -91,9 +91,16 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--rotation", default="axis_angle", choices=("axis_angle", "euler"))
     p.add_argument("--min-depth", type=float, default=0.1)
     p.add_argument("--max-depth", type=float, default=100.0)
+    p.add_argument("--depth-output", default="sigmoid", choices=("sigmoid", "log"),
+                   help="depth network output: bounded sigmoid disparity (monodepth2, default) "
+                        "or unbounded log-depth (cannot saturate under the depth normalisation)")
+    p.add_argument("--pose-scale", type=float, default=0.01,
+                   help="pose network output scaling (SfMLearner: 0.01)")
     p.add_argument(
         "--num-scales", type=int, default=None, help="depth scales in the loss (default: config's)"
     )
+    p.add_argument("--beta", type=float, default=None,
+                   help="smoothness weight (default: the configuration's, the paper's 0.1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2, help="DataLoader worker processes")
     p.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: cuda if available)")
@@ -125,10 +132,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 
 def objective_config(args: argparse.Namespace) -> ObjectiveConfig:
-    """The ablation row ``--config`` (with ``--num-scales`` if given)."""
+    """The ablation row ``--config`` (with ``--num-scales`` and ``--beta`` if given)."""
     cfg = ABLATIONS[args.config]
     if getattr(args, "num_scales", None):
         cfg = dataclasses.replace(cfg, num_scales=args.num_scales)
+    if getattr(args, "beta", None) is not None:
+        cfg = dataclasses.replace(cfg, beta=args.beta)
     return cfg
 
 
@@ -243,6 +252,8 @@ def load_checkpoint(path: str, device: str | torch.device = "cpu") -> tuple[SfMM
         a["rotation"],
         a["min_depth"],
         a["max_depth"],
+        a.get("depth_output", "sigmoid"),
+        a.get("pose_scale", 0.01),
     )
     model.load_state_dict(ckpt["model"])
     return model.to(device).eval(), ckpt
@@ -311,6 +322,8 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
         args.rotation,
         args.min_depth,
         args.max_depth,
+        args.depth_output,
+        args.pose_scale,
     ).to(device)
     net: torch.nn.Module = model
     if distributed:
