@@ -12,6 +12,7 @@ hold?" says what each needed and what that says about training networks):
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -27,7 +28,7 @@ from examples.kitti.ladder import (
     pose_errors,
     scaled_abs_rel,
 )
-from geomloss.objective import ABLATIONS
+from geomloss.objective import ABLATIONS, snippet_losses
 
 
 @pytest.fixture(scope="module")
@@ -61,3 +62,37 @@ def test_rung_b_pose_from_perturbed_start_with_true_depth(clean: Path) -> None:
     for T, T_true in ((T_12, s["T_12"]), (T_32, s["T_32"])):
         rot, direction = pose_errors(T, T_true)
         assert np.all(rot < 0.1) and np.all(direction < 1.0), (rot, direction)
+
+
+@pytest.mark.skipif(not os.environ.get("GEOMLOSS_TEST_SLOW"),
+                    reason="minutes of training; set GEOMLOSS_TEST_SLOW=1")
+def test_rung_c_networks_overfit_eight_snippets(tmp_path: Path) -> None:
+    """The demo's networks and objective, trained on 8 clean snippets and scored on them."""
+    from examples.kitti.models import build_model
+    from examples.kitti.synthetic import Inconsistency, generate
+
+    steps = int(os.environ.get("GEOMLOSS_RUNG_C_STEPS", "1500"))
+    generate(tmp_path, frames=34, test_frames=3, size=(32, 104), seed=0, workers=1,
+             lidar_azimuths=256, inconsistency=Inconsistency(exposure=0.0, cars="none"))
+    s = load_snippets(tmp_path, [2 + 4 * k for k in range(8)])
+    torch.manual_seed(0)
+    model = build_model(18, num_scales=3, pose_channels="sfmlearner", depth_output="log",
+                        pose_scale=0.1)
+    opt = torch.optim.Adam(model.parameters(), lr=5e-4)
+    config = replace(ABLATIONS["baseline"], num_scales=3)
+    g = torch.Generator().manual_seed(0)
+    model.train()
+    for _ in range(steps):
+        idx = torch.randperm(8, generator=g)[:2]
+        depths, T_12, T_32 = model(s["images"][idx])
+        loss = snippet_losses(config, s["images"][idx], depths, T_12, T_32, s["K"][idx])["total"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    model.eval()
+    with torch.no_grad():
+        depth = model.depth(s["images"][:, 1])[0]
+    constant = scaled_abs_rel(torch.full_like(depth, 10.0), s["gt"])
+    err = scaled_abs_rel(depth, s["gt"])
+    print(f"rung (c): abs_rel {err:.4f} after {steps} steps (constant depth {constant:.4f})")
+    assert err <= 0.10, (err, constant)

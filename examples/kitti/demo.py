@@ -55,14 +55,21 @@ def _data(args: argparse.Namespace, t0: float) -> dict[str, Path]:
         "odometry": root / "odometry",
         "gt": root / "gt",
     }
-    if not all(p.exists() for p in paths.values()):
-        from examples.kitti.synthetic import generate
+    from examples.kitti.synthetic import Inconsistency, generate
 
+    knobs = Inconsistency(exposure=args.exposure, exposure_gradient=args.exposure_gradient,
+                          light_blobs=args.light_blobs, cars=args.cars)
+    if not all(p.exists() for p in paths.values()):
         _log(f"generating synthetic KITTI ({args.frames} + {args.test_frames} frames, "
-             f"{args.gen_size[0]}x{args.gen_size[1]}) in {root}", t0)
+             f"{args.gen_size[0]}x{args.gen_size[1]}, {knobs}) in {root}", t0)
         generate(root, frames=args.frames, test_frames=args.test_frames, seed=args.seed,
-                 size=tuple(args.gen_size), workers=args.jobs, lidar_azimuths=512)
+                 size=tuple(args.gen_size), workers=args.jobs, lidar_azimuths=512,
+                 inconsistency=knobs)
     else:
+        written = root / "inconsistency.json"
+        if written.exists() and Inconsistency(**json.loads(written.read_text())) != knobs:
+            raise SystemExit(f"demo: {root} holds data generated with other settings "
+                             f"({written.read_text().strip()}); delete it or choose another --out")
         _log(f"reusing synthetic KITTI in {root}", t0)
     return paths
 
@@ -105,8 +112,10 @@ def _train(args: argparse.Namespace, dump: Path, t0: float) -> dict[str, Path]:
             cmd = [sys.executable, "-m", "examples.kitti.train", "--data", str(dump),
                    "--config", c, "--out", str(runs[c]), "--steps", str(args.steps),
                    "--batch-size", str(args.batch_size), "--resnet", str(args.resnet),
-                   "--seed", str(args.seed), "--workers", "0", "--ckpt-every", "50",
-                   "--image-every", "100", "--no-progress", "--resume"]
+                   "--seed", str(args.seed), "--workers", "0", "--ckpt-every", "100",
+                   "--image-every", "500", "--no-progress", "--resume", "--lr", str(args.lr),
+                   "--num-scales", str(args.num_scales), "--depth-output", args.depth_output,
+                   "--pose-scale", str(args.pose_scale), "--pose-channels", args.pose_channels]
             log = open(runs[c] / "train.log", "w")  # noqa: SIM115 (closed when it ends)
             procs[c] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log)
         for c, (p, log) in list(procs.items()):
@@ -133,8 +142,20 @@ def _history(run: Path) -> list[dict]:
     return [json.loads(ln) for ln in (run / "history.jsonl").read_text().splitlines() if ln]
 
 
-def _table(results: dict[str, dict], configs: Sequence[str]) -> str:
-    cols = [LABELS.get(c, c) for c in configs]
+def _trivial(data: dict[str, Path]) -> dict[str, Any]:
+    """The trivial rows on the evaluation's frames: a constant depth map, straight-ahead motion."""
+    from examples.kitti.trivial import constant_depth_errors, straight_ahead_errors
+
+    entries = ed.read_split(data["test_split"])
+    gts = [ed.ground_truth(data["raw"], d, f, c, "dense", data["gt"]) for d, f, c in entries]
+    frames = sorted((data["odometry"] / "sequences" / "09" / "image_2").glob("*.png"))
+    T_w = ep.read_odometry_poses(data["odometry"] / "poses" / "09.txt")[: len(frames)]
+    return {"depth": constant_depth_errors(gts, {"cap 80 m": 80.0, "cap 50 m": 50.0}),
+            "pose": straight_ahead_errors(T_w)}
+
+
+def _table(results: dict[str, dict], configs: Sequence[str], trivial: dict[str, Any]) -> str:
+    cols = [LABELS.get(c, c) for c in configs] + ["trivial ref."]
     w = max(16, *(len(c) + 2 for c in cols))
     any_run = results[configs[0]]
     n_depth = any_run["depth"]["frames"]
@@ -151,19 +172,25 @@ def _table(results: dict[str, dict], configs: Sequence[str]) -> str:
                 continue
             arrow = "↓" if lower else "↑"
             vals = [f"{results[c]['depth'][cap][k]:.4f}" for c in configs]
+            vals.append(f"{trivial['depth'][cap][k]:.4f}")
             lines.append(row(f"depth {k} {arrow} ({cap}, {n_depth} fr.)", vals))
     for n in (3, 5):
         key = f"ate{n}"
         if f"{key}_mean" in any_run["pose"]:
             r = {c: results[c]["pose"] for c in configs}
-            vals = [f"{r[c][key + '_mean']:.4f} ± {r[c][key + '_std']:.4f}" for c in configs]
+            r["trivial"] = trivial["pose"]
+            vals = [f"{r[c][key + '_mean']:.4f} ± {r[c][key + '_std']:.4f}"
+                    for c in [*configs, "trivial"]]
             lines.append(row(f"snippet ATE {n}-frame ↓ (seq 09, m)", vals))
     lines.append(row(f"APE median ↓ (Sim(3), {n_pose + 2} fr., m)",
-                     [f"{results[c]['pose']['ape']['median']:.3f}" for c in configs]))
+                     [f"{results[c]['pose']['ape']['median']:.3f}" for c in configs] + ["–"]))
     lines.append(row("final training loss (total)",
-                     [f"{results[c]['train']['last_total']:.4f}" for c in configs]))
+                     [f"{results[c]['train']['last_total']:.4f}" for c in configs] + ["–"]))
     lines.append(row("training s/step (wall clock, this run)",
-                     [f"{results[c]['train']['seconds_per_step']:.2f}" for c in configs]))
+                     [f"{results[c]['train']['seconds_per_step']:.2f}" for c in configs] + ["–"]))
+    lines.append("")
+    lines.append("trivial ref.: depth rows = one constant depth map, median-scaled per image; "
+                 "ATE rows = constant straight-ahead motion (scale fitted per snippet).")
     return "\n".join(lines)
 
 
@@ -284,14 +311,28 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--test-frames", type=int, default=40, help="frames of the test drive")
     p.add_argument("--gen-size", type=int, nargs=2, default=(96, 320), metavar=("H", "W"),
                    help="rendered image size")
-    p.add_argument("--size", type=int, nargs=2, default=(64, 208), metavar=("H", "W"),
+    p.add_argument("--size", type=int, nargs=2, default=(32, 104), metavar=("H", "W"),
                    help="training resolution")
-    p.add_argument("--steps", type=int, default=200)
+    p.add_argument("--steps", type=int, default=1000)
     p.add_argument("--batch-size", type=int, default=2)
     p.add_argument("--resnet", type=int, default=18, choices=(18, 34, 50))
     p.add_argument("--configs", nargs="+", default=["baseline", "mask"])
     p.add_argument("--jobs", type=int, default=2, help="training processes at a time")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate")
+    p.add_argument("--num-scales", type=int, default=3, help="depth scales in the loss")
+    p.add_argument("--depth-output", default="log", choices=("sigmoid", "log"),
+                   help="depth network output (see examples.kitti.models.DepthNet)")
+    p.add_argument("--pose-scale", type=float, default=0.1, help="pose network output scaling")
+    p.add_argument("--pose-channels", default="sfmlearner", choices=("paper", "sfmlearner"),
+                   help="pose CNN widths: the paper's doubling to 1024 or SfMLearner's cap at 256")
+    p.add_argument("--exposure", type=float, default=None,
+                   help="i.i.d. per-frame exposure change (default: the generator's drift)")
+    p.add_argument("--exposure-gradient", type=float, default=0.0, help="exposure ramp")
+    p.add_argument("--light-blobs", type=float, default=0.0, help="moving light / shadow")
+    p.add_argument("--cars", default="default", choices=("default", "none", "many"),
+                   help="moving cars")
+    p.add_argument("--no-plots", action="store_true", help="table only")
     p.add_argument("--docs-img", default=None, help="also copy the plots into this folder")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
@@ -324,8 +365,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                 "last_total": float(np.mean([r["total"] for r in hist[-20:]])),
             },
         }
-    table = _table(results, list(runs))
-    plots = _plots(args, data, runs, results, out)
+    trivial = _trivial(data)
+    table = _table(results, list(runs), trivial)
+    plots = [] if args.no_plots else _plots(args, data, runs, results, out)
     wall = time.perf_counter() - t0
     cpu1 = os.times()
     cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system) + (
@@ -344,13 +386,13 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     (out / "results.md").write_text(f"{setting}\n\n{table}\n\n{timing}\n")
     with open(out / "results.json", "w") as f:
         json.dump({"setting": setting, "wall_s": wall, "cpu_s": cpu, "train_wall_s": t_train,
-                   "results": results}, f, indent=2, default=float)
+                   "results": results, "trivial": trivial}, f, indent=2, default=float)
     if args.docs_img:
         os.makedirs(args.docs_img, exist_ok=True)
         for pth in plots:
             shutil.copy(pth, Path(args.docs_img) / pth.name)
     print("plots: " + ", ".join(str(pth) for pth in plots))
-    return {"results": results, "table": table, "wall_s": wall, "cpu_s": cpu}
+    return {"results": results, "trivial": trivial, "table": table, "wall_s": wall, "cpu_s": cpu}
 
 
 if __name__ == "__main__":

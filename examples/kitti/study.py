@@ -1,0 +1,288 @@
+"""Does the paper's claim hold? Every ablation row against controlled photometric inconsistency.
+
+    python -m examples.kitti.study poses --out outputs/study      # network-free, minutes
+    python -m examples.kitti.study train --out outputs/study      # the demo per cell, hours
+    python -m examples.kitti.study report --out outputs/study     # table (md, json) and plots
+
+The synthetic generator's knobs (:class:`examples.kitti.synthetic.Inconsistency`) set the
+inconsistency one at a time, starting from clean data (constant exposure, no moving car):
+``exposure`` (i.i.d. per-frame gains within ``[1/(1+e), 1+e]``), ``exposure_gradient`` (a
+per-frame exposure ramp spanning ``[1-g, 1+g]``), ``light_blobs`` (moving light and shadow of
+gain ``1 ± l``) and ``cars`` (none / many moving cars). The scene and trajectory of a seed are
+the same at every level: only the photometry changes.
+
+* ``poses`` -- for every knob level, ablation row and seed: the poses of ``--snippets``
+  snippets are optimised from a perturbed start (1° rotation, 10 % of the translation) with
+  the true depth, under that row's objective (:func:`examples.kitti.ladder.free_poses`); the
+  rotation and translation-direction errors are averaged over the snippets and both pairs.
+  Nothing is learned, so a row that keeps its error flat as the inconsistency grows is robust
+  by construction of its terms.
+* ``train`` -- for every level of ``--levels`` and seed: the demo (:mod:`examples.kitti.demo`:
+  generation, matches, training of ``--configs`` side by side, evaluation) in its own folder;
+  depth abs_rel / a1 and 3- and 5-frame snippet ATE, next to the trivial rows of the same data.
+* ``report`` -- mean ± std over seeds per row and level, ``study.md``, ``study.json`` and the
+  plots ``study_poses.png`` / ``study_train.png`` (error against the inconsistency level).
+
+Every cell is written when it finishes and skipped when its result exists, so an interrupted
+study resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["POSE_LEVELS", "TRAIN_LEVELS", "run_poses", "run_train", "report", "main"]
+
+# (knob, value) levels; level 0 of every knob is the clean data.
+POSE_LEVELS: list[tuple[str, Any]] = (
+    [("exposure", e) for e in (0.0, 0.15, 0.3, 0.5)]
+    + [("exposure_gradient", 0.5), ("light_blobs", 0.5)]
+    + [("cars", "many")]
+)
+TRAIN_LEVELS: list[tuple[str, Any]] = [("exposure", 0.0), ("exposure", 0.5)]
+
+
+def _knobs(knob: str, value: Any) -> dict[str, Any]:
+    """Inconsistency keywords of one level: clean data with one knob set."""
+    base: dict[str, Any] = {"exposure": 0.0, "exposure_gradient": 0.0, "light_blobs": 0.0,
+                            "cars": "none"}
+    base[knob] = value
+    return base
+
+
+def _name(knob: str, value: Any) -> str:
+    return f"{knob}={value}"
+
+
+def _log(msg: str) -> None:
+    print(f"[study {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def run_poses(out: Path, seeds: Sequence[int], rows: Sequence[str], snippets: int = 4,
+              size: tuple[int, int] = (64, 208), steps: int = 200,
+              levels: Sequence[tuple[str, Any]] = POSE_LEVELS) -> dict[str, Any]:
+    """The network-free study; results in ``out/poses.json`` (one entry per cell)."""
+    import torch
+
+    from examples.kitti.ladder import free_poses, load_snippets, perturb, pose_errors
+    from examples.kitti.synthetic import Inconsistency, generate
+    from geomloss.objective import ABLATIONS
+
+    torch.set_num_threads(1)
+    path = out / "poses.json"
+    results: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {}
+    targets = [3 + 4 * k for k in range(snippets)]
+    frames = targets[-1] + 3
+    for seed in seeds:
+        for knob, value in levels:
+            cells = {f"{_name(knob, value)}|{row}|{seed}" for row in rows}
+            if cells <= results.keys():
+                continue
+            t0 = time.perf_counter()
+            data = out / "poses_data" / f"seed{seed}_{_name(knob, value)}"
+            if not (data / "inconsistency.json").exists():
+                generate(data, frames=frames, test_frames=3, size=size, seed=seed, workers=1,
+                         lidar_azimuths=256, inconsistency=Inconsistency(**_knobs(knob, value)))
+            s = load_snippets(data, targets, matches=100)
+            g = torch.Generator().manual_seed(1000 + seed)
+            start_12, start_32 = perturb(s["T_12"], g), perturb(s["T_32"], g)
+            for row in rows:
+                key = f"{_name(knob, value)}|{row}|{seed}"
+                if key in results:
+                    continue
+                T_12, T_32 = free_poses(s, ABLATIONS[row], start_12, start_32, steps=steps)
+                rot = np.concatenate([pose_errors(T_12, s["T_12"])[0],
+                                      pose_errors(T_32, s["T_32"])[0]])
+                dirs = np.concatenate([pose_errors(T_12, s["T_12"])[1],
+                                       pose_errors(T_32, s["T_32"])[1]])
+                results[key] = {"knob": knob, "value": value, "row": row, "seed": seed,
+                                "rotation_deg": float(rot.mean()),
+                                "direction_deg": float(dirs.mean()),
+                                "matches_per_pair": float(s["valid"].sum(-1).float().mean())}
+            path.write_text(json.dumps(results, indent=1))
+            _log(f"poses seed {seed} {_name(knob, value)}: {time.perf_counter() - t0:.0f} s")
+    return results
+
+
+def run_train(out: Path, seeds: Sequence[int], configs: Sequence[str], steps: int | None,
+              levels: Sequence[tuple[str, Any]] = TRAIN_LEVELS) -> dict[str, Any]:
+    """The network study: one demo run per (level, seed); results in ``out/train.json``."""
+    from examples.kitti import demo
+
+    path = out / "train.json"
+    results: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {}
+    for seed in seeds:
+        for knob, value in levels:
+            key = f"{_name(knob, value)}|{seed}"
+            if key in results:
+                continue
+            t0 = time.perf_counter()
+            k = _knobs(knob, value)
+            argv = ["--out", str(out / "train_runs" / f"seed{seed}_{_name(knob, value)}"),
+                    "--seed", str(seed), "--configs", *configs,
+                    "--exposure", str(k["exposure"]),
+                    "--exposure-gradient", str(k["exposure_gradient"]),
+                    "--light-blobs", str(k["light_blobs"]), "--cars", k["cars"], "--no-plots"]
+            if steps:
+                argv += ["--steps", str(steps)]
+            r = demo.main(argv)
+            results[key] = {"knob": knob, "value": value, "seed": seed,
+                            "rows": {c: _summary(r["results"][c]) for c in configs},
+                            "trivial": r["trivial"], "wall_s": r["wall_s"]}
+            path.write_text(json.dumps(results, indent=1))
+            _log(f"train seed {seed} {_name(knob, value)}: {time.perf_counter() - t0:.0f} s")
+    return results
+
+
+def _summary(r: dict[str, Any]) -> dict[str, float]:
+    d, p = r["depth"]["cap 80 m"], r["pose"]
+    return {"abs_rel": d["abs_rel"], "a1": d["a1"], "ate3": p["ate3_mean"],
+            "ate5": p.get("ate5_mean", float("nan"))}
+
+
+def _mean_std(values: Sequence[float]) -> str:
+    v = np.asarray(values, float)
+    return f"{v.mean():.3f} ± {v.std():.3f}" if len(v) > 1 else f"{v.mean():.3f}"
+
+
+def report(out: Path) -> str:
+    """Tables (mean ± std over seeds) and plots of whatever cells exist."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lines: list[str] = []
+    summary: dict[str, Any] = {}
+    poses_path, train_path = out / "poses.json", out / "train.json"
+    if poses_path.exists():
+        cells = list(json.loads(poses_path.read_text()).values())
+        rows = list(dict.fromkeys(c["row"] for c in cells))
+        levels = list(dict.fromkeys((c["knob"], c["value"]) for c in cells))
+        seeds = sorted({c["seed"] for c in cells})
+        lines += [f"### Network-free: poses from a perturbed start, true depth "
+                  f"({len(seeds)} seeds; error in degrees, mean ± std over seeds)", ""]
+        for metric, label in (("rotation_deg", "rotation error"),
+                              ("direction_deg", "translation-direction error")):
+            lines += [f"**{label} (°)**", "", "| level | " + " | ".join(rows) + " |",
+                      "|---|" + "---|" * len(rows)]
+            for lv in levels:
+                vals = []
+                for row in rows:
+                    v = [c[metric] for c in cells if (c["knob"], c["value"]) == lv
+                         and c["row"] == row]
+                    vals.append(_mean_std(v) if v else "–")
+                    summary.setdefault("poses", {}).setdefault(_name(*lv), {})[
+                        f"{row}/{metric}"] = [float(np.mean(v)), float(np.std(v))] if v else None
+                lines.append(f"| {_name(*lv)} | " + " | ".join(vals) + " |")
+            lines.append("")
+        knobs = list(dict.fromkeys(k for k, _ in levels))
+        fig, axes = plt.subplots(2, len(knobs), figsize=(3.2 * len(knobs), 5.6), dpi=110,
+                                 squeeze=False)
+        for j, knob in enumerate(knobs):
+            xs = [("exposure", 0.0)] + [lv for lv in levels if lv[0] == knob and lv[1] != 0.0]
+            xs = list(dict.fromkeys(xs))
+            ticks = [str(v) if k == knob else "0 (clean)" for k, v in xs]
+            for i, metric in enumerate(("rotation_deg", "direction_deg")):
+                ax = axes[i, j]
+                for row in rows:
+                    m, sd = [], []
+                    for lv in xs:
+                        v = [c[metric] for c in cells if (c["knob"], c["value"]) == lv
+                             and c["row"] == row]
+                        m.append(np.mean(v) if v else np.nan)
+                        sd.append(np.std(v) if v else np.nan)
+                    ax.errorbar(range(len(xs)), m, yerr=sd, marker="o", ms=3, capsize=2,
+                                label=row)
+                ax.set_xticks(range(len(xs)), ticks, fontsize=7)
+                ax.set_title(f"{knob}: {'rotation' if i == 0 else 'direction'} error (°)",
+                             fontsize=8)
+                ax.set_yscale("log")
+        axes[0, 0].legend(fontsize=6)
+        fig.tight_layout()
+        fig.savefig(out / "study_poses.png")
+        plt.close(fig)
+    if train_path.exists():
+        cells = list(json.loads(train_path.read_text()).values())
+        levels = list(dict.fromkeys((c["knob"], c["value"]) for c in cells))
+        rows = list(cells[0]["rows"])
+        seeds = sorted({c["seed"] for c in cells})
+        lines += [f"### Networks trained by the demo ({len(seeds)} seeds per level, "
+                  f"mean ± std over seeds)", "",
+                  "| level | metric | " + " | ".join(rows) + " | constant depth / "
+                  "straight-ahead motion |", "|---|---|" + "---|" * (len(rows) + 1)]
+        trivial_key = {"abs_rel": ("depth", "abs_rel"), "a1": ("depth", "a1"),
+                       "ate3": ("pose", "ate3_mean"), "ate5": ("pose", "ate5_mean")}
+        for lv in levels:
+            sel = [c for c in cells if (c["knob"], c["value"]) == lv]
+            for metric in ("abs_rel", "a1", "ate3", "ate5"):
+                vals = [_mean_std([c["rows"][r][metric] for c in sel]) for r in rows]
+                a, b = trivial_key[metric]
+                triv = _mean_std([c["trivial"][a][b] for c in sel])
+                lines.append(f"| {_name(*lv)} | {metric} | " + " | ".join(vals) + f" | {triv} |")
+                summary.setdefault("train", {}).setdefault(_name(*lv), {})[metric] = {
+                    r: [float(np.mean([c["rows"][r][metric] for c in sel])),
+                        float(np.std([c["rows"][r][metric] for c in sel]))] for r in rows}
+        lines.append("")
+        fig, axes = plt.subplots(1, 2, figsize=(8, 3.2), dpi=110)
+        for ax, metric in zip(axes, ("abs_rel", "ate3"), strict=True):
+            for r in rows:
+                m = [np.mean([c["rows"][r][metric] for c in cells
+                              if (c["knob"], c["value"]) == lv]) for lv in levels]
+                sd = [np.std([c["rows"][r][metric] for c in cells
+                              if (c["knob"], c["value"]) == lv]) for lv in levels]
+                ax.errorbar(range(len(levels)), m, yerr=sd, marker="o", capsize=3, label=r)
+            a, b = trivial_key[metric]
+            ax.plot(range(len(levels)), [np.mean([c["trivial"][a][b] for c in cells
+                                                  if (c["knob"], c["value"]) == lv])
+                                         for lv in levels], "k--", label="trivial")
+            ax.set_xticks(range(len(levels)), [_name(*lv) for lv in levels], fontsize=7)
+            ax.set_title(f"depth {metric}" if metric == "abs_rel" else "3-frame snippet ATE (m)",
+                         fontsize=9)
+            ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / "study_train.png")
+        plt.close(fig)
+    text = "\n".join(lines)
+    (out / "study.md").write_text(text + "\n")
+    (out / "study.json").write_text(json.dumps(summary, indent=1))
+    return text
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="python -m examples.kitti.study", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("stage", choices=("poses", "train", "report"))
+    p.add_argument("--out", default="outputs/study", help="results folder (default: %(default)s)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2],
+                   help="data and perturbation seeds (default: %(default)s)")
+    p.add_argument("--rows", nargs="+", default=None,
+                   help="ablation rows (default: all six for poses, baseline and mask for train)")
+    p.add_argument("--snippets", type=int, default=4, help="snippets per cell (poses)")
+    p.add_argument("--pose-steps", type=int, default=200, help="Adam steps per cell (poses)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="training steps per run (train; default: the demo's)")
+    a = p.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    from geomloss.objective import ABLATIONS
+
+    if a.stage == "poses":
+        run_poses(out, a.seeds, a.rows or list(ABLATIONS), a.snippets, steps=a.pose_steps)
+    elif a.stage == "train":
+        run_train(out, a.seeds, a.rows or ["baseline", "mask"], a.steps)
+    print(report(out))
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    main(sys.argv[1:])

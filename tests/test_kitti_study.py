@@ -1,0 +1,43 @@
+"""The inconsistency study (examples/kitti/study.py) and the demo's trivial rows, at toy scale."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from examples.kitti import study
+
+
+def test_poses_cells_resume_and_report(tmp_path: Path) -> None:
+    levels = [("exposure", 0.0), ("exposure", 0.5)]
+    rows = ["baseline", "epipolar"]
+    r = study.run_poses(tmp_path, [0], rows, snippets=1, size=(32, 104), steps=3, levels=levels)
+    assert set(r) == {f"{study._name(*lv)}|{row}|0" for lv in levels for row in rows}
+    for cell in r.values():
+        assert cell["rotation_deg"] >= 0 and cell["direction_deg"] >= 0
+    # The same data and start: the rows differ only by their terms.
+    before = (tmp_path / "poses.json").read_text()
+    study.run_poses(tmp_path, [0], rows, snippets=1, size=(32, 104), steps=3, levels=levels)
+    assert (tmp_path / "poses.json").read_text() == before  # finished cells are not redone
+    text = study.report(tmp_path)
+    assert "exposure=0.5" in text and "baseline" in text
+    assert (tmp_path / "study_poses.png").stat().st_size > 0
+    summary = json.loads((tmp_path / "study.json").read_text())
+    assert summary["poses"]["exposure=0.5"]["epipolar/rotation_deg"][1] == 0.0  # one seed
+
+
+def test_train_report_has_trivial_rows(tmp_path: Path) -> None:
+    def cell(seed: int, value: float) -> dict:
+        rows = {c: {"abs_rel": 0.3 + seed / 100, "a1": 0.5, "ate3": 0.02, "ate5": 0.03}
+                for c in ("baseline", "mask")}
+        trivial = {"depth": {"abs_rel": 0.42, "a1": 0.35}, "pose": {"ate3_mean": 0.011,
+                                                                    "ate5_mean": 0.022}}
+        return {"knob": "exposure", "value": value, "seed": seed, "rows": rows,
+                "trivial": trivial, "wall_s": 1.0}
+
+    cells = {f"exposure={v}|{s}": cell(s, v) for s in (0, 1, 2) for v in (0.0, 0.5)}
+    (tmp_path / "train.json").write_text(json.dumps(cells))
+    text = study.report(tmp_path)
+    assert "0.310 ± 0.008" in text  # mean ± population std over the three seeds
+    assert "constant depth / straight-ahead motion" in text and "0.420" in text
+    assert (tmp_path / "study_train.png").stat().st_size > 0
