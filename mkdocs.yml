@@ -2,6 +2,9 @@ site_name: geomloss
 site_description: Differentiable multi-view geometry for self-supervised depth and ego-motion
 repo_name: geomloss
 strict: true
+# Generated result tables (examples.kitti.study report), included into pages as snippets.
+exclude_docs: |
+  study/*.md
 theme:
   name: material
   features:
@@ -56,6 +59,7 @@ nav:
       - Train and evaluate on KITTI: tutorial_kitti.md
       - Use geomloss in your own training loop: tutorial_own_loop.md
       - The demo: demo.md
+      - "Does the paper's claim hold?": study.md
   - API reference:
       - geomloss.se3: api/se3.md
       - geomloss.pinhole: api/pinhole.md

@@ -64,6 +64,38 @@ def test_rung_b_pose_from_perturbed_start_with_true_depth(clean: Path) -> None:
         assert np.all(rot < 0.1) and np.all(direction < 1.0), (rot, direction)
 
 
+@pytest.fixture(scope="module")
+def clean_small(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from examples.kitti.synthetic import Inconsistency, generate
+
+    root = tmp_path_factory.mktemp("clean_small")
+    generate(root, frames=16, test_frames=3, size=(64, 208), seed=0, workers=1,
+             lidar_azimuths=256, inconsistency=Inconsistency(exposure=0.0, cars="none"))
+    return root
+
+
+def test_mean_aligned_multiview_term_biases_the_pose_under_forward_motion(
+    clean_small: Path,
+) -> None:
+    """The study's clearest network-free finding, pinned: with exact depths the paper's mean
+    scale alignment (Eqs. 8-9) is not 1 under forward motion, so the multi-view term pulls the
+    pose away from the truth; comparing with the projected depth (SC-SfMLearner) does not."""
+    s = load_snippets(clean_small, [3, 7, 11], matches=100)
+    g = torch.Generator().manual_seed(1000)
+    start_12, start_32 = perturb(s["T_12"], g), perturb(s["T_32"], g)
+
+    def direction_error(config) -> float:
+        T_12, T_32 = free_poses(s, config, start_12, start_32, steps=200)
+        return float(np.mean([pose_errors(T_12, s["T_12"])[1], pose_errors(T_32, s["T_32"])[1]]))
+
+    without = direction_error(replace(ABLATIONS["multiview"], mu_multiview=0.0))
+    mean_aligned = direction_error(ABLATIONS["multiview"])
+    projected = direction_error(replace(ABLATIONS["multiview"], depth_variant="projected"))
+    assert mean_aligned > 2 * without and mean_aligned > 2 * projected, (
+        without, mean_aligned, projected)
+    assert projected < 1.0 and without < 1.0, (without, projected)
+
+
 @pytest.mark.skipif(not os.environ.get("GEOMLOSS_TEST_SLOW"),
                     reason="minutes of training; set GEOMLOSS_TEST_SLOW=1")
 def test_rung_c_networks_overfit_eight_snippets(tmp_path: Path) -> None:

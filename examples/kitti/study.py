@@ -17,11 +17,13 @@ the same at every level: only the photometry changes.
   rotation and translation-direction errors are averaged over the snippets and both pairs.
   Nothing is learned, so a row that keeps its error flat as the inconsistency grows is robust
   by construction of its terms.
-* ``train`` -- for every level of ``--levels`` and seed: the demo (:mod:`examples.kitti.demo`:
+* ``train`` -- for every level of ``--levels`` (default: clean, the demo's own data, and
+  ``exposure=0.5``) and seed: the demo (:mod:`examples.kitti.demo`:
   generation, matches, training of ``--configs`` side by side, evaluation) in its own folder;
   depth abs_rel / a1 and 3- and 5-frame snippet ATE, next to the trivial rows of the same data.
-* ``report`` -- mean ± std over seeds per row and level, ``study.md``, ``study.json`` and the
-  plots ``study_poses.png`` / ``study_train.png`` (error against the inconsistency level).
+* ``report`` -- mean ± std over seeds per row and level, ``study.md`` (and its two parts
+  ``study_poses.md`` / ``study_train.md``), ``study.json`` and the plots ``study_poses.png`` /
+  ``study_train.png`` (error against the inconsistency level).
 
 Every cell is written when it finishes and skipped when its result exists, so an interrupted
 study resumes where it stopped.
@@ -48,11 +50,15 @@ POSE_LEVELS: list[tuple[str, Any]] = (
     + [("exposure_gradient", 0.5), ("light_blobs", 0.5)]
     + [("cars", "many")]
 )
-TRAIN_LEVELS: list[tuple[str, Any]] = [("exposure", 0.0), ("exposure", 0.5)]
+# ("default", None) is the demo's own data: the generator's exposure drift and moving cars.
+TRAIN_LEVELS: list[tuple[str, Any]] = [("exposure", 0.0), ("default", None), ("exposure", 0.5)]
 
 
 def _knobs(knob: str, value: Any) -> dict[str, Any]:
-    """Inconsistency keywords of one level: clean data with one knob set."""
+    """Inconsistency keywords of one level: clean data with one knob set (or the defaults)."""
+    if knob == "default":
+        return {"exposure": None, "exposure_gradient": 0.0, "light_blobs": 0.0,
+                "cars": "default"}
     base: dict[str, Any] = {"exposure": 0.0, "exposure_gradient": 0.0, "light_blobs": 0.0,
                             "cars": "none"}
     base[knob] = value
@@ -60,7 +66,17 @@ def _knobs(knob: str, value: Any) -> dict[str, Any]:
 
 
 def _name(knob: str, value: Any) -> str:
-    return f"{knob}={value}"
+    return "default" if knob == "default" else f"{knob}={value}"
+
+
+def _level(text: str) -> tuple[str, Any]:
+    """``exposure=0.5`` / ``cars=many`` / ``default`` -> a (knob, value) level."""
+    if text == "default":
+        return ("default", None)
+    knob, _, value = text.partition("=")
+    if knob not in ("exposure", "exposure_gradient", "light_blobs", "cars") or not value:
+        raise argparse.ArgumentTypeError(f"--levels: expected knob=value or default, got {text!r}")
+    return (knob, value if knob == "cars" else float(value))
 
 
 def _log(msg: str) -> None:
@@ -129,7 +145,7 @@ def run_train(out: Path, seeds: Sequence[int], configs: Sequence[str], steps: in
             k = _knobs(knob, value)
             argv = ["--out", str(out / "train_runs" / f"seed{seed}_{_name(knob, value)}"),
                     "--seed", str(seed), "--configs", *configs,
-                    "--exposure", str(k["exposure"]),
+                    *(["--exposure", str(k["exposure"])] if k["exposure"] is not None else []),
                     "--exposure-gradient", str(k["exposure_gradient"]),
                     "--light-blobs", str(k["light_blobs"]), "--cars", k["cars"], "--no-plots"]
             if steps:
@@ -162,6 +178,7 @@ def report(out: Path) -> str:
     import matplotlib.pyplot as plt
 
     lines: list[str] = []
+    n_poses = 0
     summary: dict[str, Any] = {}
     poses_path, train_path = out / "poses.json", out / "train.json"
     if poses_path.exists():
@@ -211,6 +228,8 @@ def report(out: Path) -> str:
         fig.tight_layout()
         fig.savefig(out / "study_poses.png")
         plt.close(fig)
+        (out / "study_poses.md").write_text("\n".join(lines[2:]) + "\n")
+    n_poses = len(lines)
     if train_path.exists():
         cells = list(json.loads(train_path.read_text()).values())
         levels = list(dict.fromkeys((c["knob"], c["value"]) for c in cells))
@@ -252,6 +271,7 @@ def report(out: Path) -> str:
         fig.tight_layout()
         fig.savefig(out / "study_train.png")
         plt.close(fig)
+        (out / "study_train.md").write_text("\n".join(lines[n_poses + 2:]) + "\n")
     text = "\n".join(lines)
     (out / "study.md").write_text(text + "\n")
     (out / "study.json").write_text(json.dumps(summary, indent=1))
@@ -271,6 +291,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--pose-steps", type=int, default=200, help="Adam steps per cell (poses)")
     p.add_argument("--steps", type=int, default=None,
                    help="training steps per run (train; default: the demo's)")
+    p.add_argument("--levels", type=_level, nargs="+", default=None,
+                   help="train: levels as knob=value or 'default' (the demo's data); "
+                        "default: exposure=0.0 default exposure=0.5")
     a = p.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -279,7 +302,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     if a.stage == "poses":
         run_poses(out, a.seeds, a.rows or list(ABLATIONS), a.snippets, steps=a.pose_steps)
     elif a.stage == "train":
-        run_train(out, a.seeds, a.rows or ["baseline", "mask"], a.steps)
+        run_train(out, a.seeds, a.rows or ["baseline", "mask"], a.steps,
+                  a.levels or TRAIN_LEVELS)
     print(report(out))
 
 
