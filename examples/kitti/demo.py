@@ -6,17 +6,21 @@
    moving cars and exposure changes, raw + odometry layouts, splits, dense GT) unless present;
 2. prepares the training drive (:mod:`examples.kitti.prepare`: resized frames, SIFT matches);
 3. trains the ``baseline`` row and the full objective (``mask`` row: every term, the composite
-   mask in the final quarter of the steps) with the same networks (ResNet-18 depth net, pose
-   CNN), seed and data order, as two ``examples.kitti.train`` processes side by side;
+   mask in the final quarter of the steps) with the same networks, seed and data order, as two
+   ``examples.kitti.train`` processes side by side. The setting is smaller than the paper's so
+   that it learns in minutes on two CPU cores: 32x104 images, ResNet-18 with a log-depth output,
+   SfMLearner's pose widths with a 0.1 output scale, Adam 5e-4, 1000 steps of batch 2;
 4. evaluates both: depth on the test drive's Eigen-format split (dense ground truth, caps 80 m /
    50 m / none) and pose on odometry sequence 09 (snippet ATE with 3 and 5 frames, Sim(3) APE of
-   the chained trajectory);
+   the chained trajectory), next to the trivial rows of the same frames (a constant depth map,
+   constant straight-ahead motion);
 5. prints one side-by-side table and writes ``results.md``, ``results.json`` and the plots
    ``demo_depth.png``, ``demo_trajectory.png``, ``demo_training.png`` under ``--out``.
 
 Every stage is seeded by ``--seed``; re-running reuses the data and the finished runs
-(delete ``--out`` to start over). The numbers are whatever a few hundred CPU steps give: a
-smoke-scale comparison, not the paper's KITTI result.
+(delete ``--out`` to start over). ``--exposure``, ``--exposure-gradient``, ``--light-blobs``
+and ``--cars`` set the data's photometric inconsistency (:class:`examples.kitti.synthetic.
+Inconsistency`). The numbers are a small-scale comparison, not the paper's KITTI result.
 """
 
 from __future__ import annotations
