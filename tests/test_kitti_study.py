@@ -30,8 +30,9 @@ def test_train_report_has_trivial_rows(tmp_path: Path) -> None:
     def cell(seed: int, value: float) -> dict:
         rows = {c: {"abs_rel": 0.3 + seed / 100, "a1": 0.5, "ate3": 0.02, "ate5": 0.03}
                 for c in ("baseline", "mask")}
-        trivial = {"depth": {"abs_rel": 0.42, "a1": 0.35}, "pose": {"ate3_mean": 0.011,
-                                                                    "ate5_mean": 0.022}}
+        # The demo's layout: depth metrics per cap.
+        trivial = {"depth": {"cap 80 m": {"abs_rel": 0.42, "a1": 0.35}, "cap 50 m": {}},
+                   "pose": {"ate3_mean": 0.011, "ate5_mean": 0.022}}
         return {"knob": "exposure", "value": value, "seed": seed, "rows": rows,
                 "trivial": trivial, "wall_s": 1.0}
 

@@ -165,6 +165,12 @@ def _summary(r: dict[str, Any]) -> dict[str, float]:
             "ate5": p.get("ate5_mean", float("nan"))}
 
 
+def _trivial(cell: dict[str, Any], part: str, key: str) -> float:
+    """A trivial row's value of a cell (the demo keeps the depth metrics per cap)."""
+    values = cell["trivial"][part]
+    return values.get("cap 80 m", values)[key]
+
+
 def _mean_std(values: Sequence[float]) -> str:
     v = np.asarray(values, float)
     return f"{v.mean():.3f} ± {v.std():.3f}" if len(v) > 1 else f"{v.mean():.3f}"
@@ -246,7 +252,7 @@ def report(out: Path) -> str:
             for metric in ("abs_rel", "a1", "ate3", "ate5"):
                 vals = [_mean_std([c["rows"][r][metric] for c in sel]) for r in rows]
                 a, b = trivial_key[metric]
-                triv = _mean_std([c["trivial"][a][b] for c in sel])
+                triv = _mean_std([_trivial(c, a, b) for c in sel])
                 lines.append(f"| {_name(*lv)} | {metric} | " + " | ".join(vals) + f" | {triv} |")
                 summary.setdefault("train", {}).setdefault(_name(*lv), {})[metric] = {
                     r: [float(np.mean([c["rows"][r][metric] for c in sel])),
@@ -261,7 +267,7 @@ def report(out: Path) -> str:
                               if (c["knob"], c["value"]) == lv]) for lv in levels]
                 ax.errorbar(range(len(levels)), m, yerr=sd, marker="o", capsize=3, label=r)
             a, b = trivial_key[metric]
-            ax.plot(range(len(levels)), [np.mean([c["trivial"][a][b] for c in cells
+            ax.plot(range(len(levels)), [np.mean([_trivial(c, a, b) for c in cells
                                                   if (c["knob"], c["value"]) == lv])
                                          for lv in levels], "k--", label="trivial")
             ax.set_xticks(range(len(levels)), [_name(*lv) for lv in levels], fontsize=7)
