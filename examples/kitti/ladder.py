@@ -40,6 +40,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from geomloss.metrics.depth import evaluate_depth
 from geomloss.objective import ObjectiveConfig, snippet_losses
 from geomloss.photometric import photometric_error
 from geomloss.se3 import se3_exp
@@ -107,13 +108,11 @@ def load_snippets(
 
 
 def scaled_abs_rel(depth: torch.Tensor, gt: torch.Tensor, cap: float = 80.0) -> float:
-    """Median-scaled abs_rel over ``0 < gt < cap``, prediction clamped at ``cap``, image mean."""
-    out = []
-    for d, g in zip(depth[:, 0], gt[:, 0], strict=True):
-        m = (g > 1e-3) & (g < cap)
-        p = (d[m] * g[m].median() / d[m].median()).clamp(1e-3, cap)
-        out.append(((p - g[m]).abs() / g[m]).mean().item())
-    return float(np.mean(out))
+    """Median-scaled abs_rel of ``(B, 1, H, W)`` maps: the Eigen protocol of
+    `geomloss.metrics.depth.evaluate_depth` with ``cap``, without a crop."""
+    res = evaluate_depth(gt[:, 0].double().numpy(), depth[:, 0].double().numpy(), cap=cap,
+                         crop=None)
+    return float(res.mean["abs_rel"])
 
 
 def _total(config: ObjectiveConfig, s: dict[str, torch.Tensor], depths: torch.Tensor,
