@@ -96,6 +96,33 @@ def test_stage_schedule() -> None:
         train_mod.parse_args(["--data", "x", "--steps", "2", "--pretrain-steps", "3"])
 
 
+def test_learning_rate_schedule(tiny, tmp_path) -> None:
+    a = train_mod.parse_args(["--data", "x", "--steps", "8", "--lr", "0.5"])
+    assert [train_mod.learning_rate(a, i) for i in range(8)] == [0.5] * 8  # the paper: constant
+    a = train_mod.parse_args(["--data", "x", "--steps", "8", "--lr", "0.5",
+                              "--lr-decay-at", "0.75", "--lr-decay", "0.1"])
+    assert [train_mod.learning_rate(a, i) for i in range(8)] == [0.5] * 6 + [0.05] * 2
+    with pytest.raises(SystemExit):
+        train_mod.parse_args(["--data", "x", "--lr-decay-at", "1.5"])
+    # ... and the optimiser runs at it: the logged step size follows the schedule.
+    out = tmp_path / "run"
+    args = train_mod.parse_args(_args(tiny["dump"], out, "--config", "baseline", "--steps", "4",
+                                      "--no-tensorboard", "--lr", "1e-3", "--lr-decay-at", "0.5"))
+    seen = []
+    real_step = torch.optim.Adam.step
+
+    def spy(self, *a, **k):  # type: ignore[no-untyped-def]
+        seen.append(self.param_groups[0]["lr"])
+        return real_step(self, *a, **k)
+
+    torch.optim.Adam.step = spy  # type: ignore[method-assign]
+    try:
+        train_mod.train(args)
+    finally:
+        torch.optim.Adam.step = real_step  # type: ignore[method-assign]
+    assert seen == pytest.approx([1e-3, 1e-3, 1e-4, 1e-4])
+
+
 def test_resume_equals_uninterrupted(tiny, tmp_path) -> None:
     # 6 steps over 4 snippets-per-epoch batches: the interruption falls inside the second epoch,
     # with augmentation on, so the data order, the augmentation draws and Adam's state all matter.

@@ -120,6 +120,8 @@ def _train(args: argparse.Namespace, dump: Path, t0: float) -> dict[str, Path]:
                    "--image-every", "500", "--no-progress", "--resume", "--lr", str(args.lr),
                    "--num-scales", str(args.num_scales), "--depth-output", args.depth_output,
                    "--pose-scale", str(args.pose_scale), "--pose-channels", args.pose_channels]
+            if args.lr_decay_at is not None:
+                cmd += ["--lr-decay-at", str(args.lr_decay_at)]
             log = open(runs[c] / "train.log", "w")  # noqa: SIM115 (closed when it ends)
             procs[c] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log)
         for c, (p, log) in list(procs.items()):
@@ -324,6 +326,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--jobs", type=int, default=2, help="training processes at a time")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate")
+    p.add_argument("--lr-decay-at", type=float, default=None,
+                   help="fraction of the steps after which the learning rate drops 10x")
     p.add_argument("--num-scales", type=int, default=3, help="depth scales in the loss")
     p.add_argument("--depth-output", default="log", choices=("sigmoid", "log"),
                    help="depth network output (see examples.kitti.models.DepthNet)")

@@ -17,7 +17,8 @@ Schedule. The ``--steps`` optimisation steps are split into three stages:
 3. ``--refine-steps`` (default: a quarter of ``--steps`` when the configuration uses the mask,
    otherwise 0): the full configuration, composite mask included -- the paper's final refinement.
 
-Adam (lr 1e-4, betas 0.9/0.999), ``--batch-size`` snippets per process (4 by default, the
+Adam (lr 1e-4, betas 0.9/0.999; ``--lr-decay-at F`` multiplies it by ``--lr-decay`` after the
+fraction ``F`` of the steps), ``--batch-size`` snippets per process (4 by default, the
 paper's). Rank 0 writes everything under ``--out``: ``checkpoint.pt`` every ``--ckpt-every``
 steps and at the end (atomically: a temporary file, then ``os.replace``), ``history.jsonl``
 (one line of loss terms per step), ``tb/`` (TensorBoard scalars and depth images) and
@@ -54,7 +55,15 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 from examples.kitti.models import SfMModel, build_model
 from geomloss.objective import ABLATIONS, ObjectiveConfig, snippet_losses
 
-__all__ = ["parse_args", "train", "main", "stage_config", "load_checkpoint", "NonFiniteError"]
+__all__ = [
+    "parse_args",
+    "train",
+    "main",
+    "stage_config",
+    "learning_rate",
+    "load_checkpoint",
+    "NonFiniteError",
+]
 
 
 class NonFiniteError(RuntimeError):
@@ -78,7 +87,15 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         help="last steps with the composite mask (default: steps/4 if the config uses the mask)",
     )
     p.add_argument("--batch-size", type=int, default=4, help="snippets per process")
-    p.add_argument("--lr", type=float, default=1e-4)
+    p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate")
+    p.add_argument(
+        "--lr-decay-at",
+        type=float,
+        default=None,
+        help="fraction of --steps after which the learning rate is multiplied by --lr-decay "
+        "(monodepth2's step decay; default: constant learning rate, as the paper)",
+    )
+    p.add_argument("--lr-decay", type=float, default=0.1, help="factor of the step decay")
     p.add_argument("--beta1", type=float, default=0.9)
     p.add_argument("--beta2", type=float, default=0.999)
     p.add_argument("--resnet", type=int, default=50, choices=(18, 34, 50))
@@ -124,6 +141,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         args.refine_steps = args.steps // 4 if ABLATIONS[args.config].use_mask else 0
     if args.pretrain_steps + args.refine_steps > args.steps:
         p.error("--pretrain-steps + --refine-steps must not exceed --steps")
+    if args.lr_decay_at is not None and not 0.0 <= args.lr_decay_at <= 1.0:
+        p.error(f"--lr-decay-at: expected a fraction in [0, 1], got {args.lr_decay_at}")
     return args
 
 
@@ -152,6 +171,13 @@ def stage_config(args: argparse.Namespace, step: int) -> tuple[str, ObjectiveCon
     if step < args.steps - args.refine_steps:
         return "main", dataclasses.replace(cfg, use_mask=False)
     return "refine", cfg
+
+
+def learning_rate(args: argparse.Namespace, step: int) -> float:
+    """The learning rate of optimisation step ``step`` (0-based): constant, or step-decayed."""
+    if args.lr_decay_at is not None and step >= round(args.lr_decay_at * args.steps):
+        return args.lr * args.lr_decay
+    return args.lr
 
 
 def build_dataset(args: argparse.Namespace) -> Dataset:
@@ -435,6 +461,8 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
                 if step >= stop_at:
                     break
                 stage, cfg = stage_config(args, step)
+                for group in optimizer.param_groups:
+                    group["lr"] = learning_rate(args, step)
                 batch = _to_device(batch, device)
                 losses = forward_losses(net, cfg, batch)
                 optimizer.zero_grad(set_to_none=True)
