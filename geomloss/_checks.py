@@ -24,7 +24,14 @@ __all__ = [
     "check_positive",
     "check_mask",
     "flatten_batch",
+    "check_intrinsics",
+    "HALF_DTYPES",
+    "compute_dtype",
 ]
+
+#: Dtypes whose small matrix algebra (``linalg.inv`` of a 3×3 ``K``) torch does not support;
+#: functions that need it compute in float32 and return the input's dtype.
+HALF_DTYPES = (torch.float16, torch.bfloat16)
 
 # A shape spec is a sequence of ints (exact size), None (any size), or strings (named sizes that
 # must agree across one call, e.g. "B", "H", "W"). A leading "..." admits any leading batch dims.
@@ -177,3 +184,39 @@ def flatten_batch(x: torch.Tensor, event_dims: int) -> tuple[torch.Tensor, torch
     """
     batch_shape = x.shape[: x.dim() - event_dims]
     return x.reshape((-1,) + tuple(x.shape[x.dim() - event_dims :])), batch_shape
+
+
+def compute_dtype(dtype: torch.dtype) -> torch.dtype:
+    """The dtype a computation runs in: float32 for float16/bfloat16, else ``dtype`` itself."""
+    return torch.float32 if dtype in HALF_DTYPES else dtype
+
+
+def check_intrinsics(K: torch.Tensor, name: str) -> None:
+    """Raise ``ValueError`` for non-finite, non-positive or singular intrinsics ``(..., 3, 3)``.
+
+    The check reads values, which on an accelerator is a device-to-host synchronisation that
+    would stall every call in a training step, so it runs only where it is free: for a CPU
+    ``K`` outside ``torch.compile``. Elsewhere a bad ``K`` is the caller's to avoid; it then
+    gives non-finite points, an all-invalid warp and a non-finite epipolar loss (see the
+    Conventions page).
+    """
+    # Under torch.compile a value-dependent branch would break the graph: skip it there too.
+    if K.device.type != "cpu" or K.numel() == 0 or torch.compiler.is_compiling():
+        return
+    k = K.detach().to(torch.float64).reshape(-1, 3, 3)
+    fx, fy = k[:, 0, 0], k[:, 1, 1]
+    # One combined test (one host read) on the common path; the messages are built only on
+    # failure. det(K) = 0 catches exactly singular matrices (a pinhole K has det = fx·fy).
+    finite = torch.isfinite(k).flatten(1).all(dim=1)
+    det = torch.linalg.det(torch.where(finite[:, None, None], k, torch.eye(3, dtype=k.dtype)))
+    if bool((finite & (fx > 0) & (fy > 0) & (det != 0)).all()):
+        return
+    if not bool(finite.all()):
+        raise ValueError(f"{name}: expected finite intrinsics, got NaN or Inf")
+    if not bool(((fx > 0) & (fy > 0)).all()):
+        bad = int(torch.nonzero(~((fx > 0) & (fy > 0)))[0, 0])
+        raise ValueError(
+            f"{name}: expected positive focal lengths K[0, 0], K[1, 1], got "
+            f"{fx[bad].item():g}, {fy[bad].item():g}"
+        )
+    raise ValueError(f"{name}: expected invertible intrinsics, got a singular matrix (det = 0)")

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import torch
 
-from geomloss._checks import check_tensor
+from geomloss._checks import HALF_DTYPES, check_intrinsics, check_tensor
 
 __all__ = ["BEHIND_CAMERA", "pixel_grid", "backproject", "project", "scale_intrinsics"]
 
@@ -24,12 +24,19 @@ BEHIND_CAMERA: float = -1.0e4
 
 
 def _check_K(K: object, name: str, batch: int, like: torch.Tensor) -> torch.Tensor:
-    """Accept ``(3, 3)`` (shared) or ``(B, 3, 3)`` intrinsics; return them as ``(B|1, 3, 3)``."""
+    """Accept ``(3, 3)`` (shared) or ``(B, 3, 3)`` intrinsics; return them as ``(B|1, 3, 3)``.
+
+    On the CPU the values are checked too (finite, positive focal lengths, invertible), which
+    costs no device sync there; see `geomloss._checks.check_intrinsics`.
+    """
     if isinstance(K, torch.Tensor) and K.dim() == 2:
         check_tensor(K, name, (3, 3), like=like)
+        check_intrinsics(K, name)
         return K.unsqueeze(0)
     check_tensor(K, name, (batch, 3, 3), like=like)
-    return K  # type: ignore[return-value]
+    assert isinstance(K, torch.Tensor)
+    check_intrinsics(K, name)
+    return K
 
 
 def pixel_grid(
@@ -74,7 +81,11 @@ def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     """Lift every pixel to a 3-D point in the camera frame: ``X = D(p) · K⁻¹ p̃``.
 
     The inverse of ``K`` is taken without error checking (``torch.linalg.inv_ex``), so the call
-    never synchronises with the device; a singular ``K`` gives non-finite points.
+    never synchronises with the device; a CPU ``K`` is checked (``ValueError`` if it is
+    singular, non-finite or has a non-positive focal length), while on an accelerator a
+    singular ``K`` gives non-finite points. float16 / bfloat16 depths are back-projected in
+    float32 (``linalg.inv`` has no half kernels) and returned in their own dtype. An empty
+    batch (``B = 0``) gives ``(0, 3, H, W)``.
 
     Args:
         depth: ``(B, 1, H, W)`` depth (``z`` of the point, not its distance to the centre).
@@ -94,6 +105,8 @@ def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     check_tensor(depth, "depth", (None, 1, None, None))
     B, _, H, W = depth.shape
     K = _check_K(K, "K", B, depth)
+    if depth.dtype in HALF_DTYPES:
+        return backproject(depth.float(), K.float()).to(depth.dtype)
     K_inv = torch.linalg.inv_ex(K).inverse  # (B|1, 3, 3)
     rays = torch.matmul(K_inv, pixel_grid(H, W, dtype=depth.dtype, device=depth.device).view(3, -1))
     return (rays * depth.view(B, 1, H * W)).view(B, 3, H, W)

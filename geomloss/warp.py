@@ -30,7 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch.autograd.function import once_differentiable
 
-from geomloss._checks import check_choice, check_tensor
+from geomloss._checks import HALF_DTYPES, check_choice, check_tensor
 from geomloss.pinhole import BEHIND_CAMERA, _check_K
 
 __all__ = ["WarpResult", "inverse_warp", "sample"]
@@ -39,6 +39,17 @@ _PADDINGS = ("zeros", "border")
 #: Slack (pixels) of the in-bounds test: the identity warp computes ``K K⁻¹`` in floating point,
 #: which puts the last column at ``W − 1 + O(1e-5)`` px in float32.
 _BOUNDS_SLACK = 1e-3
+#: Pixel coordinates are clamped to ±1e8 px (far outside any image), and NaN ones become the
+#: behind-camera sentinel, before they reach ``grid_sample``: its backward pass with
+#: ``padding_mode="border"`` segfaults on a NaN grid point, and ``"zeros"`` returns NaN for an
+#: infinite or overflowing one. Both only happen when the geometry overflows (e.g. depths near
+#: the dtype's maximum); ordinary points are untouched.
+_FAR = 1e8
+
+
+def _safe_pixels_(pixels: torch.Tensor) -> torch.Tensor:
+    """Clamp ``pixels`` in place to ``±_FAR`` and replace NaN by ``BEHIND_CAMERA``."""
+    return pixels.clamp_(-_FAR, _FAR).nan_to_num_(nan=BEHIND_CAMERA)
 
 
 class WarpResult(NamedTuple):
@@ -104,7 +115,7 @@ class _WarpGeometry(torch.autograd.Function):
         front = z > eps
         # 1/z where z > eps, else 1/inf = 0: no division ever sees z ≤ eps.
         r = torch.where(front, z, torch.inf).reciprocal()
-        pixels = torch.where(front, h[:, :2] * r, BEHIND_CAMERA)
+        pixels = _safe_pixels_(torch.where(front, h[:, :2] * r, BEHIND_CAMERA))
         scale = _scale(src_height, src_width, depth).view(1, 2, 1, 1)
         grid = torch.addcmul(scale.new_full((1, 2, 1, 1), -1.0), pixels, scale)
         # In bounds (±slack). The sentinel is out of bounds, so this also implies z > eps.
@@ -178,6 +189,16 @@ def inverse_warp(
     ``image`` value is the padding's (0 for ``"zeros"``, the source's top-left pixel for
     ``"border"``). Forward and backward are finite everywhere: no division ever sees
     ``z_s ≤ eps`` (``1/z`` is taken as ``1/inf = 0`` there), and those pixels get zero gradient.
+    Where the geometry overflows (inputs near the dtype's maximum) the pixels are clamped to
+    ``±1e8`` px and NaN ones become ``(−1e4, −1e4)``, so ``grid_sample`` never sees a
+    non-finite coordinate; those pixels are invalid.
+
+    An empty batch (``B = 0``) gives empty results. float16 / bfloat16 inputs are warped in
+    float32 (``linalg.inv`` has no half kernels, and half-precision sampling coordinates would
+    be off by up to a pixel at ``x ≈ 500``) and the results are returned in the input dtype.
+    On the CPU, ``K`` must be finite and invertible with positive focal lengths
+    (``ValueError`` otherwise); on an accelerator that check would need a host sync and is
+    skipped: a singular ``K`` there makes every pixel invalid.
 
     ``source`` may have any number of channels: resample every source-frame map (image, depth,
     features, …) in **one** call by stacking them along ``C`` (DESIGN §8): the geometry is then
@@ -223,6 +244,19 @@ def inverse_warp(
         raise ValueError(f"source: expected H_s, W_s >= 2, got {tuple(source.shape)}")
     K_t = _check_K(K_target, "K_target", B, source)
     K_s = K_t if K_source is None else _check_K(K_source, "K_source", B, source)
+    if source.dtype in HALF_DTYPES:
+        out = inverse_warp(
+            source.float(), depth_target.float(), T_st.float(), K_target.float(),
+            None if K_source is None else K_source.float(), padding, eps,
+        )
+        # Clamp to the half range so that a far-away coordinate or depth stays finite.
+        big = torch.finfo(source.dtype).max
+        return WarpResult(
+            image=out.image.to(source.dtype),
+            valid=out.valid,
+            pixels=out.pixels.clamp(-big, big).to(source.dtype),
+            projected_depth=out.projected_depth.clamp(-big, big).to(source.dtype),
+        )
 
     # The two per-batch matrices of DESIGN §8 (3×3 work, negligible next to the image).
     K_t_inv = torch.linalg.inv_ex(K_t).inverse  # no error check: no host sync
@@ -242,6 +276,11 @@ def sample(tensor: torch.Tensor, pixels: torch.Tensor, padding: str = "zeros") -
     Same convention as `inverse_warp`: pixel centres at integers, ``grid_sample`` with
     ``align_corners=True`` and ``2x/(W_s − 1) − 1``. Prefer stacking maps into one
     `inverse_warp` call; use this for maps that are only known later.
+
+    Non-finite coordinates count as outside the map (they get the padding's value, as the
+    behind-camera sentinel ``(−1e4, −1e4)`` does) and coordinates are clamped to ``±1e8`` px,
+    so ``grid_sample`` never sees a NaN (its ``"border"`` backward pass crashes on one). An
+    empty batch (``B = 0``) gives an empty result.
 
     Args:
         tensor: ``(B, C, H_s, W_s)`` the map to sample (``H_s, W_s ≥ 2``).
@@ -265,5 +304,6 @@ def sample(tensor: torch.Tensor, pixels: torch.Tensor, padding: str = "zeros") -
     if H_s < 2 or W_s < 2:
         raise ValueError(f"tensor: expected H_s, W_s >= 2, got {tuple(tensor.shape)}")
     scale = _scale(H_s, W_s, tensor)
-    grid = torch.addcmul(scale.new_full((2,), -1.0), pixels.permute(0, 2, 3, 1), scale)
+    safe = _safe_pixels_(pixels.permute(0, 2, 3, 1).clone())
+    grid = torch.addcmul(scale.new_full((2,), -1.0), safe, scale)
     return F.grid_sample(tensor, grid, mode="bilinear", padding_mode=padding, align_corners=True)

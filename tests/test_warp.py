@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from geomloss.pinhole import BEHIND_CAMERA
 from geomloss.warp import WarpResult, inverse_warp, sample
 from tests.conftest import TOLERANCES
+from tests.reference.isolated import run_isolated
 from tests.reference.warp_ref import inverse_warp_ref, sample_ref
 from tests.test_pinhole import random_K, t
 
@@ -368,3 +369,86 @@ def test_double_backward_is_refused_not_silently_wrong():
     (g,) = torch.autograd.grad(out.pixels.sum(), d, create_graph=True)
     with pytest.raises(RuntimeError):
         g.sum().backward()
+
+
+# ----------------------------------------------------------------------------- hostile input
+def test_nonfinite_or_overflowing_coordinates_never_reach_grid_sample():
+    # grid_sample's backward with padding_mode="border" segfaults on a NaN grid point; such a
+    # point comes from NaN pixels given to `sample`, or from a warp whose geometry overflows
+    # (finite depths near the dtype's maximum). Fresh interpreter: a crash is one failure.
+    out = run_isolated(
+        """
+        import torch
+        from geomloss.warp import inverse_warp, sample
+        K = torch.tensor([[20.0, 0, 5.5], [0, 20.0, 3.5], [0, 0, 1]])
+        for padding in ("border", "zeros"):
+            src = torch.rand(1, 2, 8, 12, requires_grad=True)
+            pix = (torch.rand(1, 2, 8, 12) * 10).requires_grad_()
+            bad = pix.detach().clone()
+            bad[0, 0, 1, 1] = float("nan")
+            bad[0, 1, 2, 2] = float("inf")
+            bad[0, 0, 3, 3] = -float("inf")
+            bad[0, 1, 4, 4] = 3e38
+            bad.requires_grad_()
+            s = sample(src, bad, padding)
+            s.sum().backward()
+            assert torch.isfinite(s).all() and torch.isfinite(src.grad).all(), padding
+            assert torch.isfinite(bad.grad).all(), padding
+            # finite coordinates are sampled as before
+            ok = torch.isfinite(bad.detach()).all(1, keepdim=True) & (bad.detach().abs() < 1e6).all(1, keepdim=True)
+            torch.testing.assert_close(s.detach() * ok, sample(src, pix, padding).detach() * ok)
+            for big in (1e38, 3e38):
+                depth = torch.full((1, 1, 8, 12), big)
+                depth[0, 0, 0, :6] = 5.0
+                depth.requires_grad_()
+                T = torch.eye(4)[None].clone()
+                T[0, 0, 3] = 1e38
+                T.requires_grad_()
+                w = inverse_warp(src, depth, T, K, padding=padding)
+                (w.image.sum() + w.pixels.sum()).backward()
+                assert torch.isfinite(w.image).all() and torch.isfinite(w.pixels).all(), padding
+                assert torch.isfinite(depth.grad).all() and torch.isfinite(T.grad).all(), padding
+        print("ok")
+        """
+    )
+    assert out.strip() == "ok"
+
+
+@pytest.mark.parametrize("half", [torch.float16, torch.bfloat16], ids=["float16", "bfloat16"])
+def test_half_precision_is_computed_in_float32(half):
+    source, depth, T, K_t, K_s = _problem(21, 2, 3, 6, 7, 5, 8, max_t=0.3)
+    xs32 = [t(x, torch.float32) for x in (source, depth, T, K_t, K_s)]
+    ref = inverse_warp(*xs32, padding="border")
+    xs = [x.to(half) for x in xs32]
+    xs[1].requires_grad_()
+    out = inverse_warp(*xs, padding="border")
+    assert out.image.dtype == out.pixels.dtype == out.projected_depth.dtype == half
+    # the same warp as float32 on the half-rounded inputs
+    same = inverse_warp(*(x.detach().float() for x in xs), padding="border")
+    torch.testing.assert_close(out.image.float(), same.image.to(half).float())
+    torch.testing.assert_close(out.valid, same.valid)
+    assert (out.valid == ref.valid).float().mean() > 0.9
+    (g,) = torch.autograd.grad(out.image.float().sum(), xs[1])
+    assert g.dtype == half and torch.isfinite(g).all()
+
+
+def test_singular_or_nonpositive_K_on_cpu_is_a_value_error():
+    source, depth, T, K_t, _ = _problem(22, 2, 1, 4, 5, 4, 5)
+    s, d, T_ = t(source, torch.float64), t(depth, torch.float64), t(T, torch.float64)
+    K = t(K_t, torch.float64)
+    for bad in (torch.zeros(3, 3, dtype=torch.float64), -K, K * float("nan")):
+        with pytest.raises(ValueError, match="K_target"):
+            inverse_warp(s, d, T_, bad)
+        with pytest.raises(ValueError, match="K_source"):
+            inverse_warp(s, d, T_, K, bad)
+
+
+def test_empty_batch_gives_empty_results():
+    source, depth, T, K_t, _ = _problem(23, 1, 2, 4, 5, 4, 5, shared_K=True)
+    s, d, T_ = (t(x, torch.float32)[:0].requires_grad_() for x in (source, depth, T))
+    out = inverse_warp(s, d, T_, t(K_t, torch.float32))
+    assert out.image.shape == (0, 2, 4, 5) and out.valid.shape == (0, 1, 4, 5)
+    out.image.sum().backward()
+    assert sample(s, torch.zeros(0, 2, 3, 3)).shape == (0, 2, 3, 3)
+    with pytest.raises(TypeError, match="source"):
+        inverse_warp(source, d, T_, t(K_t, torch.float32))
