@@ -19,7 +19,12 @@ from __future__ import annotations
 
 import torch
 
-from geomloss._checks import check_choice, check_tensor
+from geomloss._checks import (
+    HALF_DTYPES,
+    check_choice,
+    check_intrinsics,
+    check_tensor,
+)
 
 __all__ = [
     "essential_matrix",
@@ -47,7 +52,14 @@ def _safe_normalize(v: torch.Tensor) -> torch.Tensor:
     """
     sq = v.square().sum(-1, keepdim=True)
     nonzero = sq > torch.finfo(v.dtype).tiny
-    return torch.where(nonzero, v * torch.rsqrt(torch.where(nonzero, sq, torch.ones_like(sq))), 0.0)
+    # Divide by the largest |component| first, as a constant: v/|v| is invariant to the scale
+    # of v, so this changes neither the value nor the gradient, but rsqrt then sees a squared
+    # norm in [1, 3]. Differentiating rsqrt(|v|^2) directly multiplies by |v|^-3, which
+    # overflows float32 for 1e-19 < |v| < 1e-13 (an inf/NaN gradient under a finite value).
+    m = v.detach().abs().amax(-1, keepdim=True)
+    u = v / torch.where(nonzero, m, torch.ones_like(m))
+    su = u.square().sum(-1, keepdim=True)
+    return torch.where(nonzero, u * torch.rsqrt(torch.where(nonzero, su, torch.ones_like(su))), 0.0)
 
 
 def _safe_inv_norm2(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -64,6 +76,7 @@ def _check_intrinsics(
     """Accept ``(3, 3)`` or ``(B, 3, 3)`` intrinsics and return them as ``(B, 3, 3)``."""
     check_tensor(K, name, ("...", 3, 3), like=like)
     assert K is not None
+    check_intrinsics(K, name)
     if K.dim() == 2:
         return K.expand(B, 3, 3)
     if K.dim() != 3 or K.shape[0] != B:
@@ -86,6 +99,20 @@ def _check_matches(
             )
     check_tensor(T_st, "T_st", ("B", 4, 4), like=matches, sizes=sizes)
     return sizes
+
+
+def _usable(matches: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """``valid`` and finite: a match with a NaN or Inf coordinate is data, not a crash.
+
+    Applied before anything reads the coordinates (in particular before ``grid_sample``, whose
+    backward pass with ``padding_mode="border"`` segfaults on a NaN grid point). Elementwise on
+    the device, no host sync.
+    """
+    return valid & torch.isfinite(matches).all(dim=-1)
+
+
+def _as_float32(*xs: torch.Tensor | None) -> list[torch.Tensor | None]:
+    return [None if x is None else x.to(torch.float32) for x in xs]
 
 
 def _homogeneous(p: torch.Tensor) -> torch.Tensor:
@@ -145,8 +172,17 @@ def symmetric_epipolar_distance(
     The distance depends only on the direction of ``t``; it is computed from ``t / |t|``, so it
     is exactly invariant to the scale of the translation. With ``t = 0`` (pure rotation) every
     pair of rays satisfies the constraint and the epipolar lines are undefined: the distance is
-    defined as **0** there, with zero (finite) gradient. A point that falls on the epipole (its
-    epipolar line has ``a = b = 0``) contributes 0 for that one-sided term instead of ``inf``.
+    defined as **0** there, with zero (finite) gradient; the gradient stays finite in float32
+    for every ``|t|``, however small (below ``|t|^2 = finfo.tiny`` the translation counts as 0).
+    A point that falls on the epipole (its epipolar line has ``a = b = 0``) contributes 0 for
+    that one-sided term instead of ``inf``.
+
+    A match with a non-finite coordinate gives a non-finite distance; `epipolar_loss`
+    treats such matches as invalid. An empty batch (``B = 0``) gives a ``(0, N)`` result.
+    float16 / bfloat16 inputs are computed in float32 and the result is returned in the
+    input's dtype. On the CPU, ``K`` must be finite and invertible with positive focal lengths
+    (``ValueError`` otherwise; on an accelerator that check would need a host sync and is
+    skipped, and a singular ``K`` gives non-finite distances).
 
     Args:
         matches: ``(B, N, 4)`` pixel matches ``(x_t, y_t, x_s, y_s)``.
@@ -170,6 +206,11 @@ def symmetric_epipolar_distance(
     B = sizes["B"]
     K_t = _check_intrinsics(K_target, "K_target", B, matches)
     K_s = K_t if K_source is None else _check_intrinsics(K_source, "K_source", B, matches)
+    if matches.dtype in HALF_DTYPES:
+        # linalg.inv has no half-precision kernels, and the products of pixel coordinates
+        # need float32's range anyway: compute in float32, return the input's dtype.
+        args = _as_float32(matches, T_st, K_target, K_source)
+        return symmetric_epipolar_distance(*args, units=units).to(matches.dtype)  # type: ignore[arg-type]
 
     R = T_st[..., :3, :3]
     # Only the direction of t matters (d is homogeneous of degree 0 in E); normalising first
@@ -209,6 +250,9 @@ def epipolar_loss(
     $L_{epi} = \frac{1}{|V|}\sum_{i \in V} d_i$ with ``d`` from
     `symmetric_epipolar_distance`. Invalid (padding) matches are replaced by a harmless
     point before the distance is computed, so garbage or NaN padding never reaches the gradient.
+    A match marked valid but with a NaN or Inf coordinate is treated as invalid as well, so
+    the value and the gradient stay finite. With no valid match (including ``B = 0``) the
+    mean is 0 with zero gradient.
 
     Args:
         matches: ``(B, N, 4)`` pixel matches ``(x_t, y_t, x_s, y_s)``.
@@ -232,6 +276,7 @@ def epipolar_loss(
     """
     _check_matches(matches, T_st, valid)
     check_choice(reduction, "reduction", ("mean", "none"))
+    valid = _usable(matches, valid)
     safe = torch.where(valid[..., None], matches, torch.zeros_like(matches))
     d = symmetric_epipolar_distance(safe, T_st, K_target, K_source, units)
     d = torch.where(valid, d, torch.zeros_like(d))
@@ -276,7 +321,13 @@ def reprojection_loss(
     (non-integer) target match ``p`` and ``p'`` the source match. (The paper prints
     ``||[R|t] D p - p'||``, omitting the projection ``pi``; the residual is 2-D.) Matches whose
     point lands behind the source camera (``z_s <= 1e-3``) are excluded from the mean and get a
-    finite zero gradient.
+    finite zero gradient, and so are matches marked valid with a NaN or Inf coordinate (they
+    are made invalid before the depth is sampled) and matches where the sampled depth is not
+    finite. With no usable match (including ``B = 0``) the mean is 0 with zero gradient.
+    float16 / bfloat16 inputs are computed in float32 and the result is returned in the
+    input's dtype. On the CPU, ``K`` must be finite and invertible with positive focal lengths
+    (``ValueError`` otherwise; the check is skipped on an accelerator, where it would need a
+    host sync).
 
     Args:
         matches: ``(B, N, 4)`` pixel matches ``(x_t, y_t, x_s, y_s)``.
@@ -306,7 +357,12 @@ def reprojection_loss(
     B = sizes["B"]
     K_t = _check_intrinsics(K_target, "K_target", B, matches)
     K_s = K_t if K_source is None else _check_intrinsics(K_source, "K_source", B, matches)
+    if matches.dtype in HALF_DTYPES:
+        m, d, T, K_t32, K_s32 = _as_float32(matches, depth_target, T_st, K_target, K_source)
+        loss = reprojection_loss(m, valid, d, T, K_t32, K_s32, reduction)  # type: ignore[arg-type]
+        return loss.to(matches.dtype)
 
+    valid = _usable(matches, valid)
     safe = torch.where(valid[..., None], matches, torch.zeros_like(matches))
     p_t, p_s = safe[..., :2], safe[..., 2:]
     d = _bilinear_at(depth_target, p_t)  # (B, N)

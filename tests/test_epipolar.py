@@ -21,6 +21,7 @@ from tests.reference.epipolar_ref import (
     reprojection_ref,
     symmetric_distance_ref,
 )
+from tests.reference.isolated import run_isolated
 
 H, W = 24, 32
 
@@ -368,3 +369,133 @@ def test_essential_gradcheck_and_float32():
     T32 = T.detach().float().requires_grad_()
     (g,) = torch.autograd.grad(essential_matrix(T32).sum(), T32)
     assert torch.isfinite(g).all()
+
+
+# ----------------------------------------------------------------------------- hostile input
+def test_nonfinite_valid_matches_become_invalid_before_sampling():
+    # A NaN in a match marked valid used to reach grid_sample(padding_mode="border"), whose
+    # backward pass segfaults on a NaN grid point: run it in a fresh interpreter so that a
+    # regression is one failing test, not a crashed session.
+    out = run_isolated(
+        """
+        import torch
+        from geomloss.epipolar import epipolar_loss, reprojection_loss
+        from tests.test_epipolar import random_problem, to_t
+        matches, _, depth, T, K_t, K_s = random_problem(5, 2, 6)
+        for dtype in (torch.float32, torch.float64):
+            m, D, Tt, Kt, Ks = to_t(matches, depth, T, K_t, K_s, dtype=dtype)
+            v = torch.ones(2, 6, dtype=torch.bool)
+            bad = m.clone()
+            bad[0, 1, 0] = float("nan")
+            bad[0, 3, 3] = float("inf")
+            bad[1, 0, 2] = -float("inf")
+            bad[1, 5] = float("nan")
+            finite = v.clone()
+            finite[0, 1] = finite[0, 3] = finite[1, 0] = finite[1, 5] = False
+            for fn, args in (
+                (reprojection_loss, (D, Tt, Kt, Ks)),
+                (epipolar_loss, (Tt, Kt, Ks)),
+            ):
+                leaves = [bad.clone().requires_grad_(), *(a.clone().requires_grad_() for a in args)]
+                loss = fn(leaves[0], v, *leaves[1:])
+                grads = torch.autograd.grad(loss, leaves)
+                assert torch.isfinite(loss), (fn.__name__, dtype, loss)
+                assert all(torch.isfinite(g).all() for g in grads), (fn.__name__, dtype)
+                # the non-finite matches count as invalid: same value as marking them so
+                torch.testing.assert_close(loss, fn(m, finite, *args))
+                per = fn(bad, v, *args, reduction="none")
+                assert torch.isfinite(per).all() and (per[~finite] == 0).all()
+        print("ok")
+        """
+    )
+    assert out.strip() == "ok"
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64], ids=["float32", "float64"])
+@pytest.mark.parametrize("units", ["calibrated", "pixel"])
+def test_gradient_finite_for_every_translation_norm(dtype, units):
+    # The normalisation t/|t| used to differentiate rsqrt(|t|^2), whose derivative |t|^-3
+    # overflows float32 for 1e-19 < |t| < 1e-13 (the value itself was fine).
+    matches, valid, _, T, K_t, K_s = random_problem(11, 1, 6)
+    m, Tt, Kt, Ks = to_t(matches, T, K_t, K_s, dtype=dtype)
+    v = torch.as_tensor(valid)
+    direction = torch.tensor([0.6, -0.48, 0.64], dtype=dtype)  # unit norm
+    for norm in [0.0, *np.logspace(-30, 0, 61)]:
+        T_ = Tt.clone()
+        T_[0, :3, 3] = direction * norm
+        T_.requires_grad_(True)
+        loss = epipolar_loss(m, v, T_, Kt, Ks, units=units)
+        (g,) = torch.autograd.grad(loss, T_)
+        assert torch.isfinite(loss), (norm, loss)
+        assert torch.isfinite(g).all(), (norm, g)
+
+
+def test_tiny_translation_values_unchanged():
+    # Only the direction of t matters: a tiny translation gives the value of a normal one.
+    matches, valid, _, T, K_t, K_s = random_problem(12, 2, 6)
+    m, Tt, Kt, Ks = to_t(matches, T, K_t, K_s, dtype=torch.float32)
+    v = torch.as_tensor(valid)
+    ref = epipolar_loss(m, v, Tt, Kt, Ks)
+    for c in (1e-13, 1e-16, 1e-18):
+        T_ = Tt.clone()
+        T_[:, :3, 3] *= c
+        torch.testing.assert_close(epipolar_loss(m, v, T_, Kt, Ks), ref)
+
+
+@pytest.mark.parametrize("half", [torch.float16, torch.bfloat16], ids=["float16", "bfloat16"])
+def test_half_precision(half):
+    matches, valid, depth, T, K_t, K_s = random_problem(13, 2, 6, noise=0.5)
+    m, D, Tt, Kt, Ks = to_t(matches, depth, T, K_t, K_s, dtype=torch.float32)
+    v = torch.as_tensor(valid)
+    ref_epi = epipolar_loss(m, v, Tt, Kt, Ks, units="pixel")
+    ref_rep = reprojection_loss(m, v, D, Tt, Kt, Ks)
+    ref_dist = symmetric_epipolar_distance(m, Tt, Kt, Ks)
+    mh, Dh, Kth, Ksh = (x.to(half) for x in (m, D, Kt, Ks))
+    Th = Tt.to(half).requires_grad_()
+    epi = epipolar_loss(mh, v, Th, Kth, Ksh, units="pixel")
+    rep = reprojection_loss(mh, v, Dh, Th, Kth, Ksh)
+    dist = symmetric_epipolar_distance(mh, Th, Kth, Ksh)
+    assert epi.dtype == rep.dtype == dist.dtype == half
+    # inputs rounded to half precision (8 or 11 significant bits): percent-level agreement
+    tol = dict(rtol=0.1, atol=0.1) if half == torch.bfloat16 else dict(rtol=0.02, atol=0.02)
+    torch.testing.assert_close(epi.float(), ref_epi, **tol)
+    torch.testing.assert_close(rep.float(), ref_rep, **tol)
+    (g,) = torch.autograd.grad(epi + rep, Th)
+    assert g.dtype == half and torch.isfinite(g).all()
+    assert torch.isfinite(dist).all() and dist.shape == ref_dist.shape
+
+
+def test_singular_or_nonpositive_K_on_cpu_is_a_value_error():
+    matches, valid, depth, T, K_t, _ = random_problem(14, 2, 3)
+    m, D, Tt, Kt = to_t(matches, depth, T, K_t)
+    v = torch.as_tensor(valid)
+    singular = torch.zeros(3, 3, dtype=torch.float64)
+    flipped = Kt.clone()
+    flipped[1, 0, 0] = -flipped[1, 0, 0]
+    nan_K = Kt.clone()
+    nan_K[0, 1, 2] = float("nan")
+    for bad in (singular, flipped, nan_K):
+        with pytest.raises(ValueError, match="K_target"):
+            epipolar_loss(m, v, Tt, bad)
+        with pytest.raises(ValueError, match="K_source"):
+            symmetric_epipolar_distance(m, Tt, Kt, bad)
+        with pytest.raises(ValueError, match="K_target"):
+            reprojection_loss(m, v, D, Tt, bad)
+
+
+def test_empty_batch_and_numpy_arguments():
+    matches, valid, depth, T, K_t, _ = random_problem(15, 1, 3)
+    m, D, Tt, Kt = to_t(matches, depth, T, K_t)
+    v = torch.as_tensor(valid)
+    m0, v0, D0, T0 = m[:0], v[:0], D[:0], Tt[:0].requires_grad_()
+    assert symmetric_epipolar_distance(m0, T0, Kt[0]).shape == (0, 3)
+    for loss in (epipolar_loss(m0, v0, T0, Kt[0]), reprojection_loss(m0, v0, D0, T0, Kt[0])):
+        assert loss.item() == 0.0
+        loss.backward()
+    assert essential_matrix(T0).shape == (0, 3, 3)
+    with pytest.raises(TypeError, match="matches"):
+        epipolar_loss(m.numpy(), v, Tt, Kt)
+    with pytest.raises(TypeError, match="K_target"):
+        reprojection_loss(m, v, D, Tt, Kt.numpy())
+    with pytest.raises(TypeError, match="valid"):
+        reprojection_loss(m, v.numpy(), D, Tt, Kt)
