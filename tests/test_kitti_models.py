@@ -59,6 +59,32 @@ def test_log_output_is_centred_unbounded_and_never_saturates() -> None:
         DepthNet(18, output="linear")
 
 
+@pytest.mark.parametrize("output", ["sigmoid", "log"])
+def test_depth_downsample_is_the_smaller_network_upsampled(output: str) -> None:
+    # The encoder sees the image halved (area) and every scale comes back at H/2^s: the
+    # network's last convolutions at the small size, bilinearly upsampled by 2.
+    torch.manual_seed(0)
+    small = DepthNet(18, num_scales=3, output=output).eval()
+    full = DepthNet(18, num_scales=3, output=output, downsample=2).eval()
+    full.load_state_dict(small.state_dict())
+    x = torch.rand(2, 3, 64, 96)
+    with torch.no_grad():
+        depths = full(x)
+        raw = full._raw(x)
+        ref = small._raw(torch.nn.functional.avg_pool2d(x, 2))
+    assert [tuple(d.shape) for d in depths] == [(2, 1, 64, 96), (2, 1, 32, 48), (2, 1, 16, 24)]
+    for r, q in zip(raw, ref, strict=True):
+        up = torch.nn.functional.interpolate(q, scale_factor=2, mode="bilinear",
+                                             align_corners=False)
+        torch.testing.assert_close(r, up)
+    assert all(bool(torch.isfinite(d).all() and (d > 0).all()) for d in depths)
+    with pytest.raises(ValueError, match="multiples of 16"):
+        full(torch.rand(1, 3, 40, 96))
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="downsample"):
+            DepthNet(18, downsample=bad)  # type: ignore[arg-type]
+
+
 def test_depth_net_bad_inputs() -> None:
     net = DepthNet(18, num_scales=1)
     with pytest.raises(ValueError, match="images"):

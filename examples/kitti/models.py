@@ -119,10 +119,13 @@ class DepthNet(nn.Module):
             ends: it drifts there and saturates (a constant map, zero gradient). The log output
             cannot saturate; it is centred per image (unit geometric mean), since its offset
             carries no information under the normalisation and could only overflow.
+        downsample: the encoder sees the image average-pooled by this factor and every output
+            is bilinearly upsampled back, so scale ``s`` is still ``H/2^s``: the loss (and the
+            pose network) keep the input resolution at the cost of a smaller depth network.
 
-    Input ``(B, 3, H, W)`` images in ``[0, 1]`` with ``H, W`` multiples of 8; output a list of
-    ``num_scales`` depth maps ``(B, 1, H/2^s, W/2^s)``. :meth:`forward_disp` returns the
-    disparities instead (sigmoid: in ``[0, 1]``; log: ``1 / depth``).
+    Input ``(B, 3, H, W)`` images in ``[0, 1]`` with ``H, W`` multiples of ``8 * downsample``;
+    output a list of ``num_scales`` depth maps ``(B, 1, H/2^s, W/2^s)``. :meth:`forward_disp`
+    returns the disparities instead (sigmoid: in ``[0, 1]``; log: ``1 / depth``).
 
     Example:
         >>> net = DepthNet(18, num_scales=2)
@@ -138,8 +141,12 @@ class DepthNet(nn.Module):
         min_depth: float = 0.1,
         max_depth: float = 100.0,
         output: str = "sigmoid",
+        downsample: int = 1,
     ) -> None:
         super().__init__()
+        if isinstance(downsample, bool) or not isinstance(downsample, int) or downsample < 1:
+            raise ValueError(f"downsample: expected a positive int, got {downsample!r}")
+        self.downsample = downsample
         if not 1 <= num_scales <= 4:
             raise ValueError(f"num_scales: expected 1..4, got {num_scales}")
         if output not in ("sigmoid", "log"):
@@ -175,8 +182,12 @@ class DepthNet(nn.Module):
         if images.ndim != 4 or images.shape[1] != 3:
             raise ValueError(f"images: expected shape (B, 3, H, W), got {tuple(images.shape)}")
         H, W = images.shape[-2:]
-        if H % 8 or W % 8:
-            raise ValueError(f"images: expected H and W multiples of 8, got {H}x{W}")
+        k = self.downsample
+        if H % (8 * k) or W % (8 * k):
+            raise ValueError(f"images: expected H and W multiples of {8 * k}, got {H}x{W}")
+        if k > 1:
+            images = F.avg_pool2d(images, k)
+            H, W = H // k, W // k
         feats = self._features(images)
         x = feats[-1]
         disps: list[torch.Tensor] = [images] * self.num_scales
@@ -191,6 +202,12 @@ class DepthNet(nn.Module):
             x = self.upconv[i][1](x)
             if i < self.num_scales:
                 disps[i] = self.dispconv[i](x)
+        if k > 1:
+            # monodepth2 computes the loss at the input resolution from upsampled predictions;
+            # here the encoder itself sees fewer pixels, so that the loss and the pose network
+            # keep the resolution the pose's precision needs at the depth network's cost.
+            disps = [F.interpolate(d, scale_factor=k, mode="bilinear", align_corners=False)
+                     for d in disps]
         return disps
 
     def _log_depths(self, images: torch.Tensor) -> list[torch.Tensor]:
@@ -291,12 +308,14 @@ def build_model(
     max_depth: float = 100.0,
     depth_output: str = "sigmoid",
     pose_scale: float = 0.01,
+    depth_downsample: int = 1,
 ) -> SfMModel:
     """The :class:`SfMModel` of a training run's settings (what checkpoints store)."""
     channels = {"paper": PAPER_POSE_CHANNELS, "sfmlearner": SFMLEARNER_POSE_CHANNELS}
     if pose_channels not in channels:
         raise ValueError(f"pose_channels: expected 'paper' or 'sfmlearner', got {pose_channels!r}")
     return SfMModel(
-        DepthNet(num_layers, pretrained, num_scales, min_depth, max_depth, depth_output),
+        DepthNet(num_layers, pretrained, num_scales, min_depth, max_depth, depth_output,
+                 depth_downsample),
         PoseNet(channels[pose_channels], rotation, pose_scale),
     )
