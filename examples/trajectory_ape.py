@@ -57,11 +57,18 @@ def load(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
     return gt[i_gt], est[i_est]
 
 
-def plot(path: str, gt: np.ndarray, res: trajectory.APEResult, title: str) -> None:
-    """Top view (the two axes of largest ground-truth extent), estimate coloured by error."""
+def plot(path: str, gt: np.ndarray, res: trajectory.APEResult, title: str) -> tuple[float, float]:
+    """Top view (the two axes of largest ground-truth extent), estimate coloured by error.
+
+    The ground truth is drawn over the estimate (thin, with a white halo) so that it stays
+    visible where the two coincide; the colour scale runs from 0 to the largest error, and each
+    point carries its own error (segments between points take the larger of their two ends).
+    Returns the colour scale's limits.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
+    import matplotlib.patheffects as pe
     import matplotlib.pyplot as plt
     from matplotlib.collections import LineCollection
 
@@ -69,14 +76,20 @@ def plot(path: str, gt: np.ndarray, res: trajectory.APEResult, title: str) -> No
     extent = gt.max(0) - gt.min(0)
     a, b = sorted(np.argsort(extent)[1:])  # drop the flattest axis (KITTI: y, pointing down)
     est = res.aligned
+    errors = np.asarray(res.errors, dtype=float)
+    clim = (0.0, float(errors.max()) if errors.size and errors.max() > 0 else 1.0)
     fig, ax = plt.subplots(figsize=(8, 7), dpi=120)
-    ax.plot(gt[:, a], gt[:, b], "--", color="0.4", lw=1.2, label="ground truth")
     seg = np.stack([est[:-1][:, [a, b]], est[1:][:, [a, b]]], axis=1)
-    lc = LineCollection(seg, cmap="jet", linewidths=2.0)
-    lc.set_array(0.5 * (res.errors[:-1] + res.errors[1:]))
+    lc = LineCollection(seg, cmap="viridis", linewidths=3.0, zorder=1)
+    lc.set_array(np.maximum(errors[:-1], errors[1:]))
+    lc.set_clim(*clim)
     ax.add_collection(lc)
+    ax.scatter(est[:, a], est[:, b], c=errors, cmap="viridis", vmin=clim[0], vmax=clim[1], s=8,
+               zorder=2, label="estimate (aligned)")
     fig.colorbar(lc, ax=ax, label="position error after alignment [m]")
-    ax.plot(gt[0, a], gt[0, b], "ko", ms=6, label="start")
+    ax.plot(gt[:, a], gt[:, b], "-", color="k", lw=1.0, zorder=3, label="ground truth",
+            path_effects=[pe.Stroke(linewidth=2.5, foreground="white"), pe.Normal()])
+    ax.plot(gt[0, a], gt[0, b], "ko", ms=6, zorder=4, label="start")
     ax.set_xlabel(f"{names[a]} [m]")
     ax.set_ylabel(f"{names[b]} [m]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -87,6 +100,7 @@ def plot(path: str, gt: np.ndarray, res: trajectory.APEResult, title: str) -> No
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+    return clim
 
 
 def main(argv: list[str] | None = None) -> int:

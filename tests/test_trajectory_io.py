@@ -160,3 +160,37 @@ def test_trajectory_ape_script_end_to_end(capsys: pytest.CaptureFixture[str]) ->
         Path(f"{d}/bad.txt").write_text("1 2 3\n")
         assert trajectory_ape.main(["--gt", f"{d}/gt.txt", "--est", f"{d}/bad.txt"]) == 1
         assert "bad.txt:1:" in capsys.readouterr().err
+
+
+def test_trajectory_ape_plot_shows_the_truth_and_every_error(tmp_path: Path) -> None:
+    # The colour scale covers the largest error (not the segments' averages below it), and the
+    # ground truth is drawn over the estimate (it used to vanish under the thicker line).
+    pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+
+    from examples import trajectory_ape
+    from geomloss.metrics import trajectory
+
+    rng = np.random.default_rng(1)
+    gt = np.cumsum(rng.standard_normal((20, 3)), axis=0)
+    est = gt.copy()
+    est[7] += 3.0  # one large error at a single point
+    res = trajectory.absolute_trajectory_error(gt, est, align="none")
+    drawn = []
+    real_plot = plt.Axes.plot
+
+    def spy(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        drawn.append(kwargs.get("label"))
+        drawn.append(kwargs.get("zorder"))
+        return real_plot(self, *args, **kwargs)
+
+    plt.Axes.plot = spy  # type: ignore[method-assign]
+    try:
+        clim = trajectory_ape.plot(str(tmp_path / "ape.png"), gt, res, "t")
+    finally:
+        plt.Axes.plot = real_plot  # type: ignore[method-assign]
+    assert clim == (0.0, pytest.approx(res.errors.max()))
+    assert res.errors.max() == pytest.approx(np.linalg.norm([3.0, 3.0, 3.0]))
+    gt_z = drawn[drawn.index("ground truth") + 1]
+    assert gt_z is not None and gt_z > 2  # above the estimate's line (1) and points (2)
+    assert (tmp_path / "ape.png").stat().st_size > 10_000
