@@ -132,3 +132,26 @@ def test_evaluate_sequence_perfect_and_scaled_predictions() -> None:
     assert ep.evaluate_sequence(bad, T_32, T_w)["ate3_mean"] > 1e-3
     with pytest.raises(ValueError, match="T_w"):
         ep.evaluate_sequence(T_12, T_32, T_w[:5])
+
+
+def test_split_format_error_names_file_and_line(trained, tmp_path, capsys) -> None:
+    split = tmp_path / "split.txt"
+    split.write_text("2011_09_26/2011_09_26_drive_0002_sync 69 l\nhello world\n")
+    argv = ["--checkpoint", str(trained["checkpoint"]), "--raw", str(trained["raw"]),
+            "--split", str(split)]
+    with pytest.raises(SystemExit) as e:
+        ed.main(argv)
+    assert e.value.code == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1 and err[0].startswith(f"error: {split}:2: "), err
+    with pytest.raises(ValueError, match="split.txt:2"):  # --debug: the exception itself
+        ed.main([*argv, "--debug"])
+
+
+def test_missing_sequence_is_one_line_error(trained, tmp_path, capsys) -> None:
+    with pytest.raises(SystemExit) as e:
+        ep.main(["--checkpoint", str(trained["checkpoint"]), "--odometry",
+                 str(trained["odometry"]), "--sequences", "07"])
+    assert e.value.code == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1 and err[0].startswith("error: ") and "07" in err[0], err

@@ -18,6 +18,10 @@ they exist and the velodyne scan otherwise.
 
 Writes ``depth_metrics.json`` and ``depth_grid.png`` (rows: image, predicted depth, ground truth)
 under ``--out`` and prints the table.
+
+The checkpoint is read safely (``weights_only=True``, :mod:`examples.kitti.checkpoint`). A user
+error (a missing or malformed file, a checkpoint that does not load) is one line,
+``error: <file>:<line>: <what>``, exit code 2; ``--debug`` shows the traceback.
 """
 
 from __future__ import annotations
@@ -34,8 +38,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from examples.kitti import formats
+from examples.kitti.checkpoint import load_checkpoint
+from examples.kitti.errors import reported
 from examples.kitti.evaluate_pose import read_rgb
-from examples.kitti.train import load_checkpoint
 from geomloss.metrics.depth import METRICS, evaluate_depth
 
 __all__ = ["read_split", "predict_depths", "evaluate", "depth_grid", "format_table", "main"]
@@ -44,15 +50,15 @@ CAPS: dict[str, float | None] = {"cap 80 m": 80.0, "cap 50 m": 50.0, "no cap": N
 
 
 def read_split(path: str | os.PathLike) -> list[tuple[str, str, str]]:
-    """Eigen-format split lines -> ``(date/drive, 10-digit frame, camera "02"|"03")``."""
-    out = []
-    for ln in Path(path).read_text().splitlines():
-        parts = ln.split()
-        if not parts:
-            continue
-        side = parts[2] if len(parts) > 2 else "l"
-        out.append((parts[0], f"{int(parts[1]):010d}", {"l": "02", "r": "03"}.get(side, side)))
-    return out
+    """Eigen-format split lines -> ``(date/drive, 10-digit frame, camera "02"|"03")``.
+
+    Read by :func:`examples.kitti.formats.read_split`: a malformed line is a ``ValueError``
+    naming the file and the line.
+    """
+    return [
+        (e.folder, f"{e.frame:010d}", {"l": "02", "r": "03"}[e.side])
+        for e in formats.read_split(path)
+    ]
 
 
 def default_gt_dir(raw: str | os.PathLike) -> Path | None:
@@ -84,8 +90,6 @@ def ground_truth(
         with np.load(dense) as z:
             depth = z["depth"].astype(np.float64)
         return np.where(np.isfinite(depth), depth, 0.0)  # float16 overflows (far) = no GT
-    from examples.kitti import formats
-
     return np.asarray(formats.velodyne_depth_map(raw, drive, frame, cam), dtype=np.float64)
 
 
@@ -254,8 +258,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--out", default=None, help="directory for depth_metrics.json and the grid")
     p.add_argument("--device", default=None)
     p.add_argument("--batch-size", type=int, default=8)
+    p.add_argument("--debug", action="store_true", help="show the traceback of a user error")
     a = p.parse_args(argv)
-    return evaluate(a.checkpoint, a.raw, a.split, a.out, a.gt, a.gt_dir, a.device, a.batch_size)
+    # A user error (missing file, malformed split, unloadable checkpoint) is one line, exit 2.
+    with reported(a.debug):
+        return evaluate(a.checkpoint, a.raw, a.split, a.out, a.gt, a.gt_dir, a.device,
+                        a.batch_size)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,10 @@ frame k-1) and ``T_32`` (frame k into frame k+1). Reported:
 * **inference time** of the pose network per frame (one snippet per target frame).
 
 Writes ``pose_metrics.json`` and ``trajectory_XX.png`` under ``--out`` and prints a table.
+
+The checkpoint is read safely (``weights_only=True``, :mod:`examples.kitti.checkpoint`). A user
+error (a missing or malformed file, a checkpoint that does not load) is one line,
+``error: <file>:<line>: <what>``, exit code 2; ``--debug`` shows the traceback.
 """
 
 from __future__ import annotations
@@ -38,8 +42,9 @@ import cv2
 import numpy as np
 import torch
 
+from examples.kitti.checkpoint import load_checkpoint
+from examples.kitti.errors import reported
 from examples.kitti.formats import read_odometry_poses
-from examples.kitti.train import load_checkpoint
 from geomloss.metrics.trajectory import (
     absolute_trajectory_error,
     chain_snippets,
@@ -205,8 +210,15 @@ def evaluate(
     if out:
         os.makedirs(out, exist_ok=True)
     for seq in sequences:
+        if not str(seq).isdigit():
+            raise ValueError(f"--sequences: {seq!r} is not a sequence number (e.g. 09)")
         name = f"{int(seq):02d}"
         paths = sorted((root / "sequences" / name / "image_2").glob("*.png"))
+        if len(paths) < 3:
+            raise FileNotFoundError(
+                f"{root / 'sequences' / name / 'image_2'}: expected at least 3 frames (*.png), "
+                f"found {len(paths)}"
+            )
         T_w = read_odometry_poses(root / "poses" / f"{name}.txt")[: len(paths)]
         T_12, T_32, sec = predict_sequence(model, paths, size, dev, batch_size)  # type: ignore[arg-type]
         r = evaluate_sequence(T_12, T_32, T_w)
@@ -257,8 +269,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--out", default=None, help="directory for pose_metrics.json and the plots")
     p.add_argument("--device", default=None)
     p.add_argument("--batch-size", type=int, default=8)
+    p.add_argument("--debug", action="store_true", help="show the traceback of a user error")
     a = p.parse_args(argv)
-    return evaluate(a.checkpoint, a.odometry, a.sequences, a.out, a.device, a.batch_size)
+    # A user error (missing sequence, malformed poses, unloadable checkpoint) is one line, exit 2.
+    with reported(a.debug):
+        return evaluate(a.checkpoint, a.odometry, a.sequences, a.out, a.device, a.batch_size)
 
 
 if __name__ == "__main__":

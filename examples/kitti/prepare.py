@@ -47,6 +47,7 @@ import cv2
 import numpy as np
 
 from examples.kitti import formats as F
+from examples.kitti.errors import reported
 from examples.kitti.matches import Features, MatchConfig, detect, match_errors, snippet_matches
 
 __all__ = [
@@ -625,6 +626,14 @@ def copy_synthetic_gt(dump: str | os.PathLike, gt_dir: str | os.PathLike,
 
 
 def main(argv: Sequence[str] | None = None) -> dict:
+    """The command; a user error (a malformed or missing file, a bad argument) is one line,
+    ``error: <file>:<line>: <what>``, with exit code 2; ``--debug`` shows the traceback."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    with reported("--debug" in argv):
+        return _main(argv)
+
+
+def _main(argv: Sequence[str]) -> dict:
     p = argparse.ArgumentParser(prog="python -m examples.kitti.prepare", description=__doc__.split(
         "\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     src = p.add_mutually_exclusive_group(required=True)
@@ -661,6 +670,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     p.add_argument("--static-speed", type=float, default=0.0,
                    help="(raw) drop snippets whose oxts ground speed is below this (m/s)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--debug", action="store_true", help="show the traceback of a user error")
     a = p.parse_args(argv)
     config = MatchConfig(max_matches=a.matches, ratio=a.ratio, ransac=a.ransac,
                          ransac_threshold=a.ransac_threshold, tol=a.tol)

@@ -79,6 +79,7 @@ import multiprocessing as mp
 import numbers
 import os
 import shutil
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timedelta
@@ -88,6 +89,7 @@ import cv2
 import numpy as np
 
 from examples.kitti import _scene
+from examples.kitti.errors import reported
 
 try:  # tqdm is in the "examples" extra; the generator works without it.
     from tqdm import tqdm
@@ -775,6 +777,14 @@ def _car_poses(scene: _scene.Scene, t: float) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """The command; a user error (a bad argument, an unwritable folder) is one line,
+    ``error: <what>``, with exit code 2; ``--debug`` shows the traceback."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    with reported("--debug" in argv):
+        _main(argv)
+
+
+def _main(argv: list[str]) -> None:
     ap = argparse.ArgumentParser(prog="python -m examples.kitti.synthetic",
                                  description="Write a synthetic KITTI-format data set.")
     ap.add_argument("--out", required=True, help="output directory")
@@ -798,6 +808,7 @@ def main(argv: list[str] | None = None) -> None:
                         "(default: %(default)s)")
     g.add_argument("--cars", choices=_scene.CAR_MODES, default="default",
                    help="moving cars: default, none, or many (3x) (default: %(default)s)")
+    ap.add_argument("--debug", action="store_true", help="show the traceback of a user error")
     args = ap.parse_args(argv)
     try:
         inc = Inconsistency(exposure=args.exposure, exposure_gradient=args.exposure_gradient,
