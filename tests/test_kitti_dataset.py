@@ -183,3 +183,30 @@ def test_bad_root(tmp_path: Path) -> None:
     (tmp_path / "snippets.txt").write_text("seq 1 2\n")
     with pytest.raises(ValueError, match="snippets.txt:1"):
         SnippetDataset(tmp_path)
+
+
+def test_nonfinite_matches_are_invalid_and_counted(dump: Path, tmp_path: Path) -> None:
+    import shutil
+
+    root = Path(shutil.copytree(dump, tmp_path / "dump"))
+    ds = SnippetDataset(root, augment=False)
+    seq, frames = ds.snippets[0]
+    f = root / seq / "matches" / f"{frames[1]}.npz"
+    with np.load(f) as z:
+        arrays = dict(z)
+    valid = arrays["valid"].copy()
+    assert valid[0, :3].all() and valid[1, 5]
+    arrays["matches"][0, 0, 0] = np.nan
+    arrays["matches"][0, 1, 3] = np.inf
+    arrays["matches"][0, 2, 1] = -np.inf
+    arrays["matches"][1, 5, 2] = np.nan
+    np.savez(f, **arrays)
+    item = ds[0]
+    assert item["nonfinite_matches"] == 4
+    expected = torch.from_numpy(valid)
+    expected[0, :3] = False
+    expected[1, 5] = False
+    assert torch.equal(item["valid"], expected)
+    assert torch.isfinite(item["matches"]).all()
+    assert (item["matches"][~item["valid"]] == 0).all()
+    assert SnippetDataset(dump, augment=False)[0]["nonfinite_matches"] == 0

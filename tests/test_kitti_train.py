@@ -19,6 +19,7 @@ pytest.importorskip("torchvision")
 pytest.importorskip("cv2")
 
 from examples.kitti import train as train_mod  # noqa: E402
+from examples.kitti.errors import UserError  # noqa: E402
 from examples.kitti.models import build_model  # noqa: E402
 from geomloss.objective import ABLATIONS  # noqa: E402
 
@@ -214,3 +215,288 @@ def test_own_loop_example_runs() -> None:
 
     history = own_loop.main(steps=6)
     assert len(history) == 6 and all(h == h and abs(h) < float("inf") for h in history)
+
+
+# --------------------------------------------------------------------------------------------
+# safe checkpoints (issue 11, item 1)
+
+
+class _Evil:
+    """A pickle payload: unpickling it calls os.system (writes the marker file)."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):  # type: ignore[no-untyped-def]
+        return (os.system, (f"touch {self.marker}",))
+
+
+def _one_line_error(stderr: str, *needles: str) -> None:
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), stderr[-3000:]
+    for n in needles:
+        assert n in lines[0], lines[0]
+
+
+@pytest.mark.parametrize("app", ["train", "evaluate_depth", "evaluate_pose"])
+def test_hostile_checkpoint_runs_no_code(tiny, tmp_path, app: str) -> None:
+    out = tmp_path / "run"
+    out.mkdir()
+    marker = tmp_path / "PWNED"
+    ckpt = out / "checkpoint.pt"
+    torch.save({"model": _Evil(marker), "args": {}, "step": 1}, ckpt)
+    if app == "train":
+        argv = _args(tiny["dump"], out, "--config", "baseline", "--steps", "2", "--resume",
+                     "--no-tensorboard")
+    elif app == "evaluate_depth":
+        argv = ["--checkpoint", str(ckpt), "--raw", str(tiny["raw"]), "--split",
+                str(tiny["test_split"])]
+    else:
+        argv = ["--checkpoint", str(ckpt), "--odometry", str(tiny["odometry"]),
+                "--sequences", "09"]
+    res = subprocess.run([sys.executable, "-m", f"examples.kitti.{app}", *argv], cwd=REPO,
+                         capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert not marker.exists(), "the checkpoint's pickle payload was executed"
+    assert res.returncode != 0
+    _one_line_error(res.stderr, str(ckpt))
+
+
+@pytest.mark.parametrize("kind", ["garbage", "empty", "truncated", "list", "missing"])
+def test_unloadable_checkpoint_is_one_line_error(tiny, tmp_path, capsys, kind: str) -> None:
+    from examples.kitti import evaluate_pose as ep
+
+    ckpt = tmp_path / "checkpoint.pt"
+    if kind == "garbage":
+        ckpt.write_bytes(b"\x80\x04 this is not a checkpoint" * 10)
+    elif kind == "empty":
+        ckpt.write_bytes(b"")
+    elif kind == "truncated":
+        torch.save({"model": {"w": torch.ones(1000)}, "args": {}}, ckpt)
+        ckpt.write_bytes(ckpt.read_bytes()[:300])
+    elif kind == "list":  # a valid pickle, not a training checkpoint
+        torch.save([1, 2, 3], ckpt)
+    with pytest.raises(SystemExit) as e:
+        ep.main(["--checkpoint", str(ckpt), "--odometry", str(tiny["odometry"]),
+                 "--sequences", "09"])
+    assert e.value.code == 2
+    _one_line_error(capsys.readouterr().err, str(ckpt))
+
+
+def test_checkpoint_loads_weights_only_and_restores_rng(tiny, tmp_path) -> None:
+    import random
+
+    import numpy as np
+
+    from examples.kitti import checkpoint
+
+    out = tmp_path / "run"
+    train_mod.train(train_mod.parse_args(_args(tiny["dump"], out, "--config", "baseline",
+                                               "--steps", "1", "--no-tensorboard")))
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=True)  # no allowlist at all
+    state = ckpt["rng"][0]
+    checkpoint.set_rng_state(state)
+    a = (torch.rand(3), np.random.rand(3), random.random())  # noqa: NPY002
+    checkpoint.set_rng_state(state)
+    b = (torch.rand(3), np.random.rand(3), random.random())  # noqa: NPY002
+    assert torch.equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and a[2] == b[2]
+    # The model rebuilt from it by the shared loader is the trained one.
+    model, _ = checkpoint.load_checkpoint(out / "checkpoint.pt")
+    assert all(torch.equal(v, ckpt["model"][k]) for k, v in model.state_dict().items())
+
+
+# --------------------------------------------------------------------------------------------
+# non-finite input is data (item 2)
+
+
+def test_nan_images_do_not_poison_batchnorm(tiny, tmp_path, monkeypatch) -> None:
+    # A NaN image batch goes through the networks in train mode, which updates the BatchNorm
+    # running statistics before the loss is seen to be NaN: the skipped step must undo that.
+    calls = {"n": 0}
+    real = train_mod.forward_losses
+
+    def nan_images(model, config, batch):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        if calls["n"] in (2, 3):
+            batch = {**batch, "images": batch["images"] * float("nan")}
+        return real(model, config, batch)
+
+    monkeypatch.setattr(train_mod, "forward_losses", nan_images)
+    out = tmp_path / "nan"
+    train_mod.train(train_mod.parse_args(_args(tiny["dump"], out, "--config", "baseline",
+                                               "--steps", "5", "--no-tensorboard")))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["skipped_nonfinite"] == 2 and summary["finished"]
+    assert [h["skipped"] for h in _history(out)] == [False, True, True, False, False]
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
+    bad = [k for k, v in ckpt["model"].items() if v.is_floating_point() and
+           not torch.isfinite(v).all()]
+    assert bad == []
+
+
+def test_summary_written_when_stopped_by_nonfinite_steps(tiny, tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(train_mod, "forward_losses", _poisoned(set(range(2, 100)), "loss"))
+    out = tmp_path / "stop"
+    args = train_mod.parse_args(_args(tiny["dump"], out, "--config", "baseline", "--steps", "10",
+                                      "--max-nonfinite", "2", "--no-tensorboard"))
+    with pytest.raises(train_mod.NonFiniteError):
+        train_mod.train(args)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["skipped_nonfinite"] == 2 and not summary["finished"]
+    assert summary["step"] == 3
+
+
+def test_nonfinite_matches_in_npz_do_not_crash_train(tiny, tmp_path) -> None:
+    import shutil
+
+    import numpy as np
+
+    dump = tmp_path / "dump"
+    shutil.copytree(tiny["dump"], dump)
+    poisoned = 0
+    for f in sorted(dump.glob("*/matches/*.npz")):
+        with np.load(f) as z:
+            arrays = dict(z)
+        rows = np.flatnonzero(arrays["valid"][0])[:3]
+        arrays["matches"][0, rows, 0] = np.nan
+        arrays["matches"][1, :2, 3] = np.inf
+        poisoned += len(rows) + int(arrays["valid"][1, :2].sum())
+        np.savez(f, **arrays)
+    assert poisoned > 0
+    out = tmp_path / "run"
+    # A subprocess: the crash this guards against is a segfault inside torch.
+    res = subprocess.run([sys.executable, "-m", "examples.kitti.train",
+                          *_args(dump, out, "--config", "mask", "--steps", "2",
+                                 "--refine-steps", "1", "--no-tensorboard", "--no-augment")],
+                         cwd=REPO, capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["skipped_nonfinite"] == 0 and summary["nonfinite_matches"] > 0
+
+
+# --------------------------------------------------------------------------------------------
+# runs that refuse to mix (item 4)
+
+
+def _run(tiny, out: Path, *extra: str) -> dict:
+    return train_mod.train(train_mod.parse_args(_args(tiny["dump"], out, "--config", "baseline",
+                                                      "--no-tensorboard", *extra)))
+
+
+@pytest.fixture(scope="module")
+def two_steps(tiny, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A finished 2-step baseline run (copied by the tests that change it)."""
+    out = tmp_path_factory.mktemp("two_steps") / "run"
+    _run(tiny, out, "--steps", "2")
+    return out
+
+
+def _copy(run: Path, tmp_path: Path) -> Path:
+    import shutil
+
+    return Path(shutil.copytree(run, tmp_path / "run"))
+
+
+def test_run_folder_records_settings(two_steps) -> None:
+    s = json.loads((two_steps / "settings.json").read_text())
+    assert s["config"] == "baseline" and s["lr"] == 1e-4 and s["batch_size"] == 2
+    assert s["resnet"] == 18 and s["steps"] == 2 and os.path.isabs(s["data"])
+
+
+@pytest.mark.parametrize("change", [("--lr", "1e-3"), ("--batch-size", "1"), ("--seed", "1"),
+                                    ("--num-scales", "2"), ("--resnet", "34"),
+                                    ("--config", "epipolar"), ("--depth-output", "log")])
+def test_resume_refuses_changed_settings(tiny, two_steps, tmp_path, change) -> None:
+    out = _copy(two_steps, tmp_path)
+    before = (out / "history.jsonl").read_text()
+    with pytest.raises(UserError, match=f"settings differ.*{change[0]}"):
+        _run(tiny, out, "--steps", "3", "--resume", *change)
+    assert (out / "history.jsonl").read_text() == before  # nothing written
+
+
+def test_resume_changed_data_is_refused(tiny, two_steps, tmp_path) -> None:
+    import shutil
+
+    out = _copy(two_steps, tmp_path)
+    other = Path(shutil.copytree(tiny["dump"], tmp_path / "other_dump"))
+    args = _args(other, out, "--config", "baseline", "--no-tensorboard", "--steps", "3",
+                 "--resume")
+    with pytest.raises(UserError, match="--data"):
+        train_mod.train(train_mod.parse_args(args))
+
+
+def test_resume_extends_steps_and_allows_named_changes(tiny, two_steps, tmp_path) -> None:
+    out = _copy(two_steps, tmp_path)
+    s = _run(tiny, out, "--steps", "3", "--resume")  # --steps may change: extend training
+    assert s["finished"] and s["step"] == 3 and len(_history(out)) == 3
+    s = _run(tiny, out, "--steps", "4", "--resume", "--lr", "1e-3", "--allow-changed", "lr")
+    assert s["step"] == 4
+    assert json.loads((out / "settings.json").read_text())["lr"] == 1e-3
+    with pytest.raises(SystemExit):  # an unknown name is a usage error
+        train_mod.parse_args(["--data", "x", "--allow-changed", "nope"])
+
+
+def test_resume_without_checkpoint_is_an_error(tiny, tmp_path) -> None:
+    with pytest.raises(UserError, match="no checkpoint"):
+        _run(tiny, tmp_path / "fresh", "--steps", "1", "--resume")
+    s = _run(tiny, tmp_path / "fresh", "--steps", "1", "--resume-if-exists")  # the demo's way
+    assert s["finished"]
+    s = _run(tiny, tmp_path / "fresh", "--steps", "2", "--resume-if-exists")
+    assert s["step"] == 2 and len(_history(tmp_path / "fresh")) == 2
+
+
+def test_fresh_run_into_used_folder_is_an_error(tiny, two_steps, tmp_path) -> None:
+    out = _copy(two_steps, tmp_path)
+    before = (out / "checkpoint.pt").read_bytes()
+    with pytest.raises(UserError, match="--overwrite"):
+        _run(tiny, out, "--steps", "1")
+    assert (out / "checkpoint.pt").read_bytes() == before
+    s = _run(tiny, out, "--steps", "1", "--overwrite")
+    assert s["step"] == 1 and len(_history(out)) == 1
+
+
+def test_stale_tmp_files_are_removed(tiny, two_steps, tmp_path, monkeypatch) -> None:
+    from examples.kitti import checkpoint
+
+    out = _copy(two_steps, tmp_path)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    stale = out / f"checkpoint.pt.tmp.{dead}"
+    stale.write_bytes(b"partial")
+    _run(tiny, out, "--steps", "3", "--resume")
+    assert not stale.exists()
+    # A write that fails leaves no temporary file behind either.
+    real_save = torch.save
+
+    def failing_save(obj, f, *a, **k):  # type: ignore[no-untyped-def]
+        real_save({"partial": torch.zeros(10)}, f)
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", failing_save)
+    with pytest.raises(OSError, match="space"):
+        checkpoint.save({"x": 1}, out / "checkpoint.pt")
+    assert not [p for p in out.iterdir() if ".tmp." in p.name]
+
+
+def test_torn_history_line_is_tolerated(tiny, tmp_path) -> None:
+    out = tmp_path / "run"
+    _run(tiny, out, "--steps", "3", "--stop-at", "2")
+    with open(out / "history.jsonl", "a") as f:
+        f.write('{"step": 3, "stage": "ma')  # a write cut short by a kill
+    s = _run(tiny, out, "--steps", "3", "--resume")
+    assert s["finished"] and [h["step"] for h in _history(out)] == [1, 2, 3]
+
+
+# --------------------------------------------------------------------------------------------
+# user errors are one line (item 6)
+
+
+def test_train_user_errors_are_one_line(tiny, tmp_path, capsys) -> None:
+    assert train_mod.main(["--data", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o"),
+                           "--no-progress"]) == 2
+    _one_line_error(capsys.readouterr().err, "nowhere")
+    assert train_mod.main(_args(tiny["dump"], tmp_path / "o", "--resume", "--steps", "1")) == 2
+    _one_line_error(capsys.readouterr().err, "no checkpoint")
+    with pytest.raises(FileNotFoundError):  # --debug: the exception itself, with its traceback
+        train_mod.main(["--data", str(tmp_path / "nowhere"), "--debug", "--no-progress"])

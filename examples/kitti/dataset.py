@@ -6,7 +6,9 @@ Each item is a dict::
     "K"        (3, 3) float32                   intrinsics at the network resolution
     "matches"  (2, N, 4) float32                (x_t, y_t, x_s, y_s); pair 0 = target<->previous,
                                                 pair 1 = target<->next
-    "valid"    (2, N) bool                      padding rows are False (and zero)
+    "valid"    (2, N) bool                      padding rows are False (and zero); so are rows
+                                                with a NaN/inf coordinate in the file (warned)
+    "nonfinite_matches" int                     how many valid rows were non-finite
     "seq", "frame"  str                         dump sequence folder and target frame stem
     "flipped"  bool                             whether the flip augmentation was applied
     "poses"    (3, 4, 4) float32                only if the dump has poses.txt: camera-to-world
@@ -26,6 +28,7 @@ mirrored world). Geometry that holds for the original holds exactly for the flip
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -143,6 +146,7 @@ class SnippetDataset(Dataset):
         self.epoch = 0
         self._K: dict[str, np.ndarray] = {}
         self._poses: dict[str, dict[str, np.ndarray] | None] = {}
+        self._warned: set[Path] = set()
 
     def __len__(self) -> int:
         return len(self.snippets)
@@ -184,14 +188,27 @@ class SnippetDataset(Dataset):
                 raise FileNotFoundError(f"frame {d / f'{f}.png'} is missing or unreadable")
             imgs.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
         images = torch.from_numpy(np.stack(imgs)).permute(0, 3, 1, 2).float().div_(255.0)
-        with np.load(d / "matches" / f"{frames[1]}.npz") as z:
+        path = d / "matches" / f"{frames[1]}.npz"
+        with np.load(path) as z:
             matches = torch.from_numpy(z["matches"].astype(np.float32))
             valid = torch.from_numpy(z["valid"].astype(bool))
+        # A NaN/inf coordinate is data, not a crash: the row becomes invalid (zero) before any
+        # loss samples an image at it, and is counted.
+        finite = torch.isfinite(matches).all(-1)
+        nonfinite = int((valid & ~finite).sum())
+        if nonfinite:
+            valid = valid & finite
+            if path not in self._warned:
+                self._warned.add(path)
+                warnings.warn(f"{path}: {nonfinite} matches with non-finite coordinates "
+                              "(made invalid)", stacklevel=2)
+        matches = torch.where(finite[..., None], matches, torch.zeros_like(matches))
         item = {
             "images": images,
             "K": torch.from_numpy(self._intrinsics(seq).astype(np.float32)),
             "matches": matches,
             "valid": valid,
+            "nonfinite_matches": nonfinite,
             "seq": seq,
             "frame": frames[1],
             "flipped": False,

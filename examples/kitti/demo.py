@@ -117,7 +117,8 @@ def _train(args: argparse.Namespace, dump: Path, t0: float) -> dict[str, Path]:
                    "--config", c, "--out", str(runs[c]), "--steps", str(args.steps),
                    "--batch-size", str(args.batch_size), "--resnet", str(args.resnet),
                    "--seed", str(args.seed), "--workers", "0", "--ckpt-every", "100",
-                   "--image-every", "500", "--no-progress", "--resume", "--lr", str(args.lr),
+                   "--image-every", "500", "--no-progress", "--resume-if-exists",
+                   "--lr", str(args.lr),
                    "--num-scales", str(args.num_scales), "--depth-output", args.depth_output,
                    "--pose-scale", str(args.pose_scale), "--pose-channels", args.pose_channels]
             if args.lr_decay_at is not None:
@@ -209,7 +210,7 @@ def _plots(args: argparse.Namespace, data: dict[str, Path], runs: dict[str, Path
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from examples.kitti.train import load_checkpoint
+    from examples.kitti.checkpoint import load_checkpoint
 
     dev = torch.device("cpu")
     entries = ed.read_split(data["test_split"])

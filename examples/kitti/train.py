@@ -22,11 +22,29 @@ fraction ``F`` of the steps), ``--batch-size`` snippets per process (4 by defaul
 paper's). Rank 0 writes everything under ``--out``: ``checkpoint.pt`` every ``--ckpt-every``
 steps and at the end (atomically: a temporary file, then ``os.replace``), ``history.jsonl``
 (one line of loss terms per step), ``tb/`` (TensorBoard scalars and depth images) and
-``summary.json``. ``--resume`` continues from ``<out>/checkpoint.pt``: model, optimizer, step,
-the non-finite counters and every rank's RNG states are restored and the data order is a function
-of (seed, epoch, step), so on the CPU a resumed run's losses equal an uninterrupted run's.
-A step whose loss or gradient is not finite is skipped (no optimizer update) and counted; after
-``--max-nonfinite`` such steps in a row training stops with exit code 3.
+``summary.json`` and ``settings.json`` (what defines the run: data, configuration, schedule,
+optimiser, model and seed).
+
+Resume. ``--resume`` continues from ``<out>/checkpoint.pt``: model, optimizer, step, the
+non-finite counters and every rank's RNG states are restored and the data order is a function of
+(seed, epoch, step), so on the CPU a resumed run's losses equal an uninterrupted run's, however
+often it is killed (a torn last line of ``history.jsonl`` is dropped, the temporary files of a
+killed write are removed). ``--resume`` refuses a checkpoint written with other settings and
+names them; ``--steps`` may change (to extend a run; ``--refine-steps`` and ``--lr-decay-at``
+derive from it, so give them explicitly then), ``--allow-changed SETTING ...`` accepts others.
+``--resume`` without a checkpoint is an error; ``--resume-if-exists`` continues if there is one
+and starts afresh otherwise (what the demo does). A fresh run into a folder that holds a run is an
+error unless ``--overwrite``. Checkpoints are read with ``torch.load(weights_only=True)``
+(:mod:`examples.kitti.checkpoint`): a hostile file cannot run code.
+
+Non-finite steps. A step whose loss or gradient is not finite is skipped (no optimizer update,
+BatchNorm's running statistics put back as they were before its forward pass) and counted in
+``summary.json``; after ``--max-nonfinite`` such steps in a row training stops with exit code 3
+(``summary.json`` written). Match rows with a NaN/inf coordinate in the dump are made invalid when
+read and counted (``nonfinite_matches``).
+
+Errors. A user error (a missing or malformed file, a refused resume, a checkpoint that does not
+load) is one line, ``error: <file>:<line>: <what>``, exit code 2; ``--debug`` shows the traceback.
 
 Distributed: under ``torchrun`` the model is wrapped in ``DistributedDataParallel`` (gloo on the
 CPU, NCCL on GPUs) and each rank reads its own shard through a ``DistributedSampler``; the
@@ -52,7 +70,9 @@ import torch
 import torch.distributed as dist
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
-from examples.kitti.models import SfMModel, build_model
+from examples.kitti import checkpoint
+from examples.kitti.errors import USER_ERRORS, UserError, report
+from examples.kitti.models import build_model
 from geomloss.objective import ABLATIONS, ObjectiveConfig, snippet_losses
 
 __all__ = [
@@ -61,8 +81,9 @@ __all__ = [
     "main",
     "stage_config",
     "learning_rate",
-    "load_checkpoint",
+    "settings",
     "NonFiniteError",
+    "SETTINGS",
 ]
 
 
@@ -70,7 +91,24 @@ class NonFiniteError(RuntimeError):
     """Raised after ``--max-nonfinite`` consecutive steps with a non-finite loss or gradient."""
 
 
-def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+#: The arguments that define a run: ``--resume`` refuses a checkpoint written with other values
+#: (unless ``--allow-changed`` names them). ``--steps`` may change (it extends or shortens the
+#: run); the rest (``--out``, ``--workers``, ``--device``, logging, ``--stop-at``,
+#: ``--max-nonfinite``) does not change what is computed.
+SETTINGS = (
+    "data", "config", "pretrain_steps", "refine_steps", "batch_size", "lr", "lr_decay_at",
+    "lr_decay", "beta1", "beta2", "resnet", "pretrained", "pose_channels", "rotation",
+    "min_depth", "max_depth", "depth_output", "depth_downsample", "pose_scale", "num_scales",
+    "beta", "seed",
+    "clip_grad", "no_augment",
+)
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m examples.kitti.train",
         description="Train depth + pose networks with a geomloss objective configuration.",
@@ -111,6 +149,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--depth-output", default="sigmoid", choices=("sigmoid", "log"),
                    help="depth network output: bounded sigmoid disparity (monodepth2, default) "
                         "or unbounded log-depth (cannot saturate under the depth normalisation)")
+    p.add_argument("--depth-downsample", type=int, default=1,
+                   help="the depth encoder sees the images downsampled by this factor; its depths "
+                   "are upsampled back (loss and pose keep the full resolution; default: 1)")
     p.add_argument("--pose-scale", type=float, default=0.01,
                    help="pose network output scaling (SfMLearner: 0.01)")
     p.add_argument(
@@ -124,7 +165,30 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--ckpt-every", type=int, default=1000, help="checkpoint every N steps")
     p.add_argument("--log-every", type=int, default=10, help="TensorBoard scalars every N steps")
     p.add_argument("--image-every", type=int, default=500, help="TensorBoard images every N")
-    p.add_argument("--resume", action="store_true", help="continue from <out>/checkpoint.pt")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from <out>/checkpoint.pt (an error if there is none, or if the settings "
+        "differ from the checkpoint's)",
+    )
+    p.add_argument(
+        "--resume-if-exists",
+        action="store_true",
+        help="continue from <out>/checkpoint.pt if there is one, else start a fresh run",
+    )
+    p.add_argument(
+        "--allow-changed",
+        nargs="+",
+        default=[],
+        metavar="SETTING",
+        help="settings (e.g. lr batch-size) that --resume may take from the command line "
+        "although the checkpoint was written with other values",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="start a fresh run even if --out already holds one (replacing it)",
+    )
     p.add_argument(
         "--stop-at",
         type=int,
@@ -136,7 +200,24 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--no-augment", action="store_true", help="no colour jitter / flips")
     p.add_argument("--no-progress", action="store_true", help="no tqdm progress bar")
     p.add_argument("--no-tensorboard", action="store_true")
+    p.add_argument("--debug", action="store_true", help="show the traceback of a user error")
+    return p
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The command line of the trainer (``refine_steps`` resolved, the values checked)."""
+    p = _parser()
     args = p.parse_args(argv)
+    allowed = {a.removeprefix("--").replace("-", "_") for a in args.allow_changed}
+    unknown = sorted(allowed - set(SETTINGS))
+    if unknown:
+        p.error(
+            f"--allow-changed: {', '.join(unknown)} is not a setting of a run "
+            f"(settings: {' '.join(_flag(n)[2:] for n in SETTINGS)})"
+        )
+    args.allow_changed = sorted(allowed)
+    if args.resume and args.resume_if_exists:
+        p.error("--resume and --resume-if-exists: give one of them")
     if args.refine_steps is None:
         args.refine_steps = args.steps // 4 if ABLATIONS[args.config].use_mask else 0
     if args.pretrain_steps + args.refine_steps > args.steps:
@@ -239,50 +320,64 @@ def forward_losses(
 # checkpoints
 
 
-def _rng_state() -> dict[str, Any]:
-    state = {
-        "torch": torch.get_rng_state(),
-        "numpy": np.random.get_state(),  # noqa: NPY002 (the legacy global RNG is what data code uses)
-        "python": random.getstate(),
-    }
-    if torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
+def settings(args: argparse.Namespace) -> dict[str, Any]:
+    """What defines a run (:data:`SETTINGS`, ``steps`` and the data folder as an absolute path):
+    ``settings.json`` in the run folder, and what ``--resume`` compares."""
+    out = {name: getattr(args, name, None) for name in SETTINGS}
+    out["data"] = os.path.realpath(args.data)
+    out["steps"] = args.steps
+    return out
 
 
-def _set_rng_state(state: dict[str, Any]) -> None:
-    torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])  # noqa: NPY002
-    random.setstate(state["python"])
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
+def _check_settings(saved_args: dict[str, Any], args: argparse.Namespace, path: str) -> None:
+    """Refuse to resume a checkpoint written with other settings (unless allowed by name)."""
+    defaults = vars(_parser().parse_args(["--data", "."]))  # for checkpoints older than a flag
+    old = {n: saved_args.get(n, defaults.get(n)) for n in SETTINGS}
+    old["data"] = os.path.realpath(str(old["data"]))
+    new = settings(args)
+    differ = [n for n in SETTINGS if old[n] != new[n] and n not in args.allow_changed]
+    if differ:
+        what = ", ".join(f"{_flag(n)} {old[n]} -> {new[n]}" for n in differ)
+        names = " ".join(_flag(n)[2:] for n in differ)
+        raise UserError(
+            f"resume: settings differ from the checkpoint's ({path}): {what}; give the original "
+            f"values, or --allow-changed {names} to continue with the new ones"
+        )
 
 
-def _atomic_save(obj: Any, path: str) -> None:
-    # A crash while writing leaves the previous checkpoint intact: write aside, then rename
-    # (os.replace is atomic on POSIX when both paths are on one file system).
-    tmp = f"{path}.tmp.{os.getpid()}"
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+def _run_files(out: str) -> list[str]:
+    """The files of an earlier run in ``out`` (what a fresh run would replace)."""
+    names = ("checkpoint.pt", "history.jsonl", "summary.json", "settings.json")
+    return [n for n in names if os.path.exists(os.path.join(out, n))]
 
 
-def load_checkpoint(path: str, device: str | torch.device = "cpu") -> tuple[SfMModel, dict]:
-    """Rebuild the model of a training checkpoint; returns ``(model in eval mode, checkpoint)``."""
-    ckpt = torch.load(path, map_location=device, weights_only=False)
-    a = ckpt["args"]
-    model = build_model(
-        a["resnet"],
-        False,
-        ckpt["num_scales"],
-        a["pose_channels"],
-        a["rotation"],
-        a["min_depth"],
-        a["max_depth"],
-        a.get("depth_output", "sigmoid"),
-        a.get("pose_scale", 0.01),
-    )
-    model.load_state_dict(ckpt["model"])
-    return model.to(device).eval(), ckpt
+def _start_or_resume(args: argparse.Namespace, device: torch.device) -> dict[str, Any] | None:
+    """Decide between a fresh run and a resume; returns the checkpoint to resume from, or None.
+
+    Every rank decides alike from the same files, before anything is written.
+    """
+    ckpt_path = os.path.join(args.out, "checkpoint.pt")
+    have = os.path.isfile(ckpt_path)
+    if args.resume and not have:
+        raise UserError(
+            f"resume: no checkpoint at {ckpt_path} (--resume-if-exists starts a fresh run "
+            "when there is none)"
+        )
+    if have and (args.resume or args.resume_if_exists):
+        ckpt = checkpoint.load(ckpt_path, device)
+        _check_settings(ckpt["args"], args, ckpt_path)
+        return ckpt
+    used = _run_files(args.out)
+    # A run killed before its first checkpoint leaves only a history and settings: nothing
+    # to resume, so --resume-if-exists starts afresh over them.
+    if args.resume_if_exists and "checkpoint.pt" not in used:
+        used = []
+    if used and not args.overwrite:
+        raise UserError(
+            f"out: {args.out} already holds a run ({', '.join(used)}); --resume continues it, "
+            "--overwrite replaces it"
+        )
+    return None
 
 
 # --------------------------------------------------------------------------------------------
@@ -332,6 +427,13 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
         rank, world = 0, 1
     main_rank = rank == 0
 
+    # Before anything is read or written: resume or start afresh (refusing what would mix runs).
+    ckpt = _start_or_resume(args, device)
+    if ckpt is not None and ckpt["world_size"] != world:
+        raise UserError(
+            f"resume: checkpoint written by {ckpt['world_size']} processes, now {world}; "
+            "the data order would differ"
+        )
     if dataset is None:
         dataset = build_dataset(args)
     num_scales = objective_config(args).num_scales
@@ -350,6 +452,7 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
         args.max_depth,
         args.depth_output,
         args.pose_scale,
+        args.depth_downsample,
     ).to(device)
     net: torch.nn.Module = model
     if distributed:
@@ -384,31 +487,33 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
         persistent_workers=False,
     )
 
+    ckpt_path = os.path.join(args.out, "checkpoint.pt")
     if main_rank:
         os.makedirs(args.out, exist_ok=True)
-    ckpt_path = os.path.join(args.out, "checkpoint.pt")
-    step, skipped, in_a_row, seconds_before = 0, 0, 0, 0.0
-    if args.resume and os.path.isfile(ckpt_path):
-        ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
-        if ckpt["world_size"] != world:
-            raise ValueError(
-                f"resume: checkpoint written by {ckpt['world_size']} processes, now {world}; "
-                "the data order would differ"
-            )
-        model.load_state_dict(ckpt["model"])
+        # Partial writes of killed runs (the checkpoint's, and the history's truncation).
+        checkpoint.remove_stale_tmp(ckpt_path)
+        checkpoint.remove_stale_tmp(os.path.join(args.out, "history.jsonl"))
+    step, skipped, in_a_row, seconds_before, bad_matches = 0, 0, 0, 0.0, 0
+    if ckpt is not None:
+        checkpoint.load_weights(model, ckpt["model"], ckpt_path)
         optimizer.load_state_dict(ckpt["optimizer"])
         step, skipped, in_a_row = ckpt["step"], ckpt["skipped"], ckpt["in_a_row"]
         seconds_before = ckpt.get("train_seconds", 0.0)
-        _set_rng_state(ckpt["rng"][rank])
+        bad_matches = ckpt.get("nonfinite_matches", 0)
+        checkpoint.set_rng_state(ckpt["rng"][rank])
+        del ckpt  # the optimizer holds its own copy of the state
+    if main_rank:
+        with open(os.path.join(args.out, "settings.json"), "w") as f:
+            json.dump(settings(args), f, indent=2)
 
     def save_checkpoint() -> None:
         rng = [None] * world
         if distributed:
-            dist.all_gather_object(rng, _rng_state())
+            dist.all_gather_object(rng, checkpoint.rng_state())
         else:
-            rng = [_rng_state()]
+            rng = [checkpoint.rng_state()]
         if main_rank:
-            _atomic_save(
+            checkpoint.save(
                 {
                     "step": step,
                     "model": model.state_dict(),
@@ -416,6 +521,7 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
                     "rng": rng,
                     "skipped": skipped,
                     "in_a_row": in_a_row,
+                    "nonfinite_matches": bad_matches,
                     "world_size": world,
                     "train_seconds": seconds_before + time.perf_counter() - t_start,
                     "num_scales": num_scales,
@@ -435,9 +541,13 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
 
             writer = SummaryWriter(os.path.join(args.out, "tb"), purge_step=step)
         history_path = os.path.join(args.out, "history.jsonl")
-        if step == 0 and os.path.exists(history_path):
-            os.remove(history_path)  # a fresh run replaces an old history
-        elif step > 0:
+        if step == 0:
+            # A fresh run (allowed by _start_or_resume) replaces an old run's files; the old
+            # checkpoint goes too, or a kill before the first save would leave it to --resume.
+            for name in ("history.jsonl", "summary.json", "checkpoint.pt"):
+                if os.path.exists(os.path.join(args.out, name)):
+                    os.remove(os.path.join(args.out, name))
+        else:
             _truncate_history(history_path, step)
         history = open(history_path, "a", buffering=1)  # noqa: SIM115 (line-buffered; closed below)
         if not args.no_progress:
@@ -447,6 +557,9 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
 
     stop_at = args.steps if args.stop_at is None else min(args.stop_at, args.steps)
     params = [p for p in model.parameters() if p.requires_grad]
+    # The forward pass in train mode updates BatchNorm's running statistics before the loss is
+    # known: a skipped step puts them back (a few thousand numbers, copied on the device).
+    buffers = [b for b in model.buffers() if b.numel()]
     t_start, steps_this_run = time.perf_counter(), 0
     last: dict[str, float] = {}
     net.train()
@@ -464,6 +577,8 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
                 for group in optimizer.param_groups:
                     group["lr"] = learning_rate(args, step)
                 batch = _to_device(batch, device)
+                bad_matches += sum(batch.get("nonfinite_matches", []))
+                saved_buffers = [b.detach().clone() for b in buffers]
                 losses = forward_losses(net, cfg, batch)
                 optimizer.zero_grad(set_to_none=True)
                 losses["total"].backward()
@@ -484,6 +599,9 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
                     in_a_row = 0
                 else:
                     optimizer.zero_grad(set_to_none=True)
+                    with torch.no_grad():
+                        for b, saved in zip(buffers, saved_buffers, strict=True):
+                            b.copy_(saved)
                     skipped += 1
                     in_a_row += 1
                 step += 1
@@ -508,6 +626,10 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
                         writer.add_image("disparity/target", _colormap(disp), step)
                         writer.add_image("image/target", batch["images"][0, 1].cpu(), step)
                 if in_a_row >= args.max_nonfinite:
+                    if main_rank:
+                        _write_summary(args.out, _summary(args, step, skipped, bad_matches,
+                                                          world, time.perf_counter() - t_start,
+                                                          seconds_before, last))
                     raise NonFiniteError(
                         f"{in_a_row} consecutive steps with a non-finite loss or gradient "
                         f"(step {step}, {skipped} skipped in total)"
@@ -525,39 +647,75 @@ def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str,
 
     elapsed = time.perf_counter() - t_start
     max_diff = _max_param_diff_across_ranks(params) if distributed else 0.0
-    summary = {
-        "config": args.config,
-        "step": step,
-        "steps": args.steps,
-        "finished": step >= args.steps,
-        "skipped_nonfinite": skipped,
-        "world_size": world,
-        "seconds_this_run": elapsed,
-        # Over all runs of a resumed training (wall clock of the steps, not of start-up).
-        "seconds_per_step": (seconds_before + elapsed) / max(step, 1),
-        "last": last,
-        "max_param_diff_across_ranks": max_diff,
-        "ranks_in_sync": max_diff == 0.0,
-    }
+    summary = _summary(args, step, skipped, bad_matches, world, elapsed, seconds_before, last)
+    summary["max_param_diff_across_ranks"] = max_diff
+    summary["ranks_in_sync"] = max_diff == 0.0
     summary_path = os.path.join(args.out, "summary.json")
     if steps_this_run == 0 and os.path.exists(summary_path):
         # Resuming a finished run does no work: keep the summary of the run that did it.
         with open(summary_path) as f:
             return json.load(f)
     if main_rank:
-        with open(summary_path, "w") as f:
-            json.dump(summary, f, indent=2)
+        _write_summary(args.out, summary)
     return summary
 
 
+def _summary(
+    args: argparse.Namespace,
+    step: int,
+    skipped: int,
+    bad_matches: int,
+    world: int,
+    elapsed: float,
+    seconds_before: float,
+    last: dict[str, float],
+) -> dict[str, Any]:
+    return {
+        "config": args.config,
+        "step": step,
+        "steps": args.steps,
+        "finished": step >= args.steps,
+        "skipped_nonfinite": skipped,
+        # Match rows with a NaN/inf coordinate, made invalid when read (counted per use).
+        "nonfinite_matches": bad_matches,
+        "world_size": world,
+        "seconds_this_run": elapsed,
+        # Over all runs of a resumed training (wall clock of the steps, not of start-up).
+        "seconds_per_step": (seconds_before + elapsed) / max(step, 1),
+        "last": last,
+    }
+
+
+def _write_summary(out: str, summary: dict[str, Any]) -> None:
+    with open(os.path.join(out, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+
+
 def _truncate_history(path: str, step: int) -> None:
-    """Drop history lines after ``step`` (written after the checkpoint a resume starts from)."""
+    """Drop history lines after ``step`` (written after the checkpoint a resume starts from).
+
+    A last line cut short (a kill mid-write) is dropped; a broken line before it is an error.
+    """
     if not os.path.exists(path):
         return
     with open(path) as f:
-        lines = [ln for ln in f if ln.strip() and json.loads(ln)["step"] <= step]
-    with open(path, "w") as f:
-        f.writelines(lines)
+        lines = f.readlines()
+    keep = []
+    for i, ln in enumerate(lines, 1):
+        if not ln.strip():
+            continue
+        try:
+            rec = json.loads(ln)
+        except json.JSONDecodeError:
+            if i == len(lines):
+                break  # torn last line
+            raise UserError(f"{path}:{i}: not a JSON line (the history is corrupt)") from None
+        if rec["step"] <= step:
+            keep.append(ln if ln.endswith("\n") else ln + "\n")
+    tmp = f"{path}.tmp.{os.getpid()}"
+    with open(tmp, "w") as f:
+        f.writelines(keep)
+    os.replace(tmp, path)  # a kill right now leaves the old history, not half of it
 
 
 def _max_param_diff_across_ranks(params: list[torch.Tensor]) -> float:
@@ -571,12 +729,19 @@ def _max_param_diff_across_ranks(params: list[torch.Tensor]) -> float:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The command: 0 when done, 2 for a user error (one line; ``--debug``: the traceback),
+    3 after ``--max-nonfinite`` non-finite steps in a row."""
     args = parse_args(argv)
     try:
         summary = train(args)
     except NonFiniteError as e:
         print(f"train: stopped: {e}", file=sys.stderr)
         return 3
+    except USER_ERRORS as e:
+        if args.debug:
+            raise
+        report(e)
+        return 2
     finally:
         if dist.is_initialized():
             dist.destroy_process_group()
