@@ -9,7 +9,8 @@
    mask in the final quarter of the steps) with the same networks, seed and data order, as two
    ``examples.kitti.train`` processes side by side. The setting is smaller than the paper's so
    that it learns in minutes on two CPU cores: 32x104 images, ResNet-18 with a log-depth output,
-   SfMLearner's pose widths with a 0.1 output scale, Adam 5e-4, 1000 steps of batch 2;
+   SfMLearner's pose widths with a 0.1 output scale, Adam 5e-4 (÷10 for the last quarter),
+   1000 steps of batch 2;
 4. evaluates both: depth on the test drive's Eigen-format split (dense ground truth, caps 80 m /
    50 m / none) and pose on odometry sequence 09 (snippet ATE with 3 and 5 frames, Sim(3) APE of
    the chained trajectory), next to the trivial rows of the same frames (a constant depth map,
@@ -120,7 +121,8 @@ def _train(args: argparse.Namespace, dump: Path, t0: float) -> dict[str, Path]:
                    "--image-every", "500", "--no-progress", "--resume-if-exists",
                    "--lr", str(args.lr),
                    "--num-scales", str(args.num_scales), "--depth-output", args.depth_output,
-                   "--pose-scale", str(args.pose_scale), "--pose-channels", args.pose_channels]
+                   "--pose-scale", str(args.pose_scale), "--pose-channels", args.pose_channels,
+                   "--depth-downsample", str(args.depth_downsample)]
             if args.lr_decay_at is not None:
                 cmd += ["--lr-decay-at", str(args.lr_decay_at)]
             log = open(runs[c] / "train.log", "w")  # noqa: SIM115 (closed when it ends)
@@ -327,12 +329,15 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--jobs", type=int, default=2, help="training processes at a time")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate")
-    p.add_argument("--lr-decay-at", type=float, default=None,
-                   help="fraction of the steps after which the learning rate drops 10x")
+    p.add_argument("--lr-decay-at", type=float, default=0.75,
+                   help="fraction of the steps after which the learning rate drops 10x "
+                   "(1: constant)")
     p.add_argument("--num-scales", type=int, default=3, help="depth scales in the loss")
     p.add_argument("--depth-output", default="log", choices=("sigmoid", "log"),
                    help="depth network output (see examples.kitti.models.DepthNet)")
     p.add_argument("--pose-scale", type=float, default=0.1, help="pose network output scaling")
+    p.add_argument("--depth-downsample", type=int, default=1,
+                   help="the depth encoder sees the images downsampled by this factor")
     p.add_argument("--pose-channels", default="sfmlearner", choices=("paper", "sfmlearner"),
                    help="pose CNN widths: the paper's doubling to 1024 or SfMLearner's cap at 256")
     p.add_argument("--exposure", type=float, default=None,

@@ -697,7 +697,8 @@ def _main(argv: Sequence[str]) -> dict:
         f"{summary['snippets']} snippets ({summary['static_removed']} static removed) in {a.out}; "
         f"frames resized {summary['frames_resized']} (skipped {summary['frames_skipped']}), "
         f"matches computed {summary['matches_computed']} (skipped {summary['matches_skipped']}); "
-        f"matches/pair mean {summary['matches_per_pair_mean']} min "
+        f"matches/pair mean "
+        f"{' / '.join(f'{m:.1f}' for m in summary['matches_per_pair_mean'])} min "
         f"{summary['matches_per_pair_min']}; time resize {t['resize']:.1f}s "
         f"matches {t['matches']:.1f}s"
     )
