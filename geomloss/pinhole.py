@@ -104,10 +104,10 @@ def backproject(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     """
     check_tensor(depth, "depth", (None, 1, None, None))
     B, _, H, W = depth.shape
-    K = _check_K(K, "K", B, depth)
+    K_b = _check_K(K, "K", B, depth)
     if depth.dtype in HALF_DTYPES:
         return backproject(depth.float(), K.float()).to(depth.dtype)
-    K_inv = torch.linalg.inv_ex(K).inverse  # (B|1, 3, 3)
+    K_inv = torch.linalg.inv_ex(K_b).inverse  # (B|1, 3, 3)
     rays = torch.matmul(K_inv, pixel_grid(H, W, dtype=depth.dtype, device=depth.device).view(3, -1))
     return (rays * depth.view(B, 1, H * W)).view(B, 3, H, W)
 

@@ -49,7 +49,8 @@ _FAR = 1e8
 
 def _safe_pixels_(pixels: torch.Tensor) -> torch.Tensor:
     """Clamp ``pixels`` in place to ``±_FAR`` and replace NaN by ``BEHIND_CAMERA``."""
-    return pixels.clamp_(-_FAR, _FAR).nan_to_num_(nan=BEHIND_CAMERA)
+    far = min(_FAR, torch.finfo(pixels.dtype).max)  # float16 (in `sample`) ends at 65504
+    return pixels.clamp_(-far, far).nan_to_num_(nan=BEHIND_CAMERA)
 
 
 class WarpResult(NamedTuple):

@@ -246,3 +246,40 @@ def test_bad_inputs_name_the_argument():
 
 def test_behind_constant_is_the_documented_one():
     assert BEHIND_CAMERA == BEHIND == -1.0e4
+
+
+# ----------------------------------------------------------------------------- hostile input
+def test_singular_or_nonpositive_K_on_cpu_is_a_value_error():
+    depth = torch.full((1, 1, 3, 4), 2.0, dtype=torch.float64)
+    K = torch.tensor([[50.0, 0.0, 1.5], [0.0, 40.0, 1.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    no_fy = K.clone()
+    no_fy[1, 1] = 0.0
+    rank2 = K.clone()
+    rank2[2] = K[0] / 50.0
+    for bad in (torch.zeros(3, 3, dtype=torch.float64), no_fy, rank2, -K, K * float("inf")):
+        with pytest.raises(ValueError, match="K"):
+            backproject(depth, bad)
+        with pytest.raises(ValueError, match="K"):
+            project(backproject(depth, K), bad[None])
+
+
+@pytest.mark.parametrize("half", [torch.float16, torch.bfloat16], ids=["float16", "bfloat16"])
+def test_backproject_half_precision(half):
+    depth = torch.full((2, 1, 3, 4), 2.0)
+    K = torch.tensor([[50.0, 0.0, 1.5], [0.0, 40.0, 1.0], [0.0, 0.0, 1.0]])
+    X = backproject(depth.to(half), K.to(half))
+    assert X.dtype == half
+    torch.testing.assert_close(X.float(), backproject(depth, K), rtol=1e-2, atol=1e-3)
+    pixels, z = project(X, K.to(half))
+    assert pixels.dtype == half and torch.isfinite(pixels).all()
+
+
+def test_empty_batch_gives_empty_results():
+    K = torch.tensor([[50.0, 0.0, 1.5], [0.0, 40.0, 1.0], [0.0, 0.0, 1.0]])
+    X = backproject(torch.ones(0, 1, 3, 4), K)
+    assert X.shape == (0, 3, 3, 4)
+    pixels, z = project(X, K)
+    assert pixels.shape == (0, 2, 3, 4) and z.shape == (0, 1, 3, 4)
+    assert scale_intrinsics(K[None][:0], 0.5, 0.5).shape == (0, 3, 3)
+    with pytest.raises(TypeError, match="K"):
+        backproject(torch.ones(1, 1, 3, 4), K.numpy())
