@@ -43,14 +43,19 @@ def _check_scale(scale: object, name: str, B: int, like: torch.Tensor) -> torch.
 def normalize_depth(depth: torch.Tensor) -> torch.Tensor:
     r"""Mean-normalise each depth map, $D \leftarrow D / \operatorname{mean}(D)$ (Eq. 8).
 
-    Removes the per-image scale before the consistency terms. The mean is clamped at the dtype's
-    smallest normal number, so an all-zero map stays 0 instead of becoming NaN.
+    Removes the per-image scale before the consistency terms. The divisor is the mean of
+    ``|D|``, which is the mean itself for the positive depths this is meant for (same value,
+    same gradient); for a map with negative values it keeps the result finite and bounded by
+    ``H·W`` in magnitude (a negative map becomes one of mean −1, with the signs kept) instead
+    of dividing by a mean near or below 0. The divisor is clamped at the dtype's smallest
+    normal number, so an all-zero map stays 0 instead of becoming NaN. An empty batch gives an
+    empty result.
 
     Args:
         depth: ``(B, 1, H, W)`` positive depth.
 
     Returns:
-        ``(B, 1, H, W)`` with unit mean per image.
+        ``(B, 1, H, W)`` with unit mean per image (for positive depths).
 
     Example:
         >>> d = torch.tensor([1.0, 3.0]).view(2, 1, 1, 1).expand(2, 1, 2, 2)
@@ -59,7 +64,8 @@ def normalize_depth(depth: torch.Tensor) -> torch.Tensor:
                 [1., 1., 1., 1.]])
     """
     check_tensor(depth, "depth", (None, 1, None, None))
-    mean = depth.mean(dim=(1, 2, 3), keepdim=True)
+    # |D|: see above. Its mean is > 0 unless the map is all 0, and |D| / mean|D| <= H·W.
+    mean = depth.abs().mean(dim=(1, 2, 3), keepdim=True)
     return depth / mean.clamp_min(torch.finfo(depth.dtype).tiny)
 
 
@@ -84,7 +90,7 @@ def scale_ratio(
         mask: ``(B, 1, H, W)`` ``bool`` or ``{0, 1}`` float (e.g. the warp's ``valid``).
 
     Returns:
-        ``(B,)`` ratios.
+        ``(B,)`` ratios (``(0,)`` for an empty batch).
 
     Example:
         >>> dt = torch.full((2, 1, 3, 3), 4.0)
@@ -152,7 +158,7 @@ def depth_consistency_loss(
             (the ``(B, 1, H, W)`` per-pixel map, 0 outside the mask).
 
     Returns:
-        scalar, or ``(B, 1, H, W)``.
+        scalar, or ``(B, 1, H, W)``; an empty batch gives 0 (or an empty map).
 
     Example:
         >>> dt = torch.rand(2, 1, 4, 5) + 1
@@ -252,7 +258,7 @@ def multiview_consistency_loss(
             frame 3, 0 outside their masks).
 
     Returns:
-        scalar, or ``(B, 2, H, W)``.
+        scalar, or ``(B, 2, H, W)``; an empty batch gives 0 (or an empty map).
 
     Example:
         >>> K = torch.tensor([[20.0, 0, 7.5], [0, 20.0, 5.5], [0, 0, 1]])

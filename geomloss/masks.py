@@ -76,6 +76,9 @@ def _kth_smallest(
 
 def _keep_lowest(values: torch.Tensor, percent: float, valid: torch.Tensor | None) -> torch.Tensor:
     """Bool mask of the pixels with ``values ≤`` the per-image percentile (ties kept)."""
+    if values.numel() == 0:
+        # B = 0 (or an empty image): nothing to rank, and reshape(0, -1) is ambiguous.
+        return torch.zeros(values.shape, dtype=torch.bool, device=values.device)
     b = values.shape[0]
     flat = values.detach().reshape(b, -1)
     vflat = None if valid is None else valid.reshape(b, -1)
@@ -147,7 +150,8 @@ def error_percentile_mask(
             pixels only and the result is ``False`` outside them. ``None``: all pixels.
 
     Returns:
-        ``bool`` mask ``(B, 1, H, W)``; empty for an image without valid pixels.
+        ``bool`` mask ``(B, 1, H, W)``; empty for an image without valid pixels, and
+        ``(0, 1, H, W)`` for an empty batch.
 
     Example:
         >>> error = torch.arange(20.0).reshape(1, 1, 4, 5)
@@ -180,7 +184,8 @@ def gradient_percentile_mask(
             pixels only and the result is ``False`` outside them. ``None``: all pixels.
 
     Returns:
-        ``bool`` mask ``(B, 1, H, W)``; empty for an image without valid pixels.
+        ``bool`` mask ``(B, 1, H, W)``; empty for an image without valid pixels, and
+        ``(0, 1, H, W)`` for an empty batch.
 
     Example:
         >>> image = torch.zeros(1, 3, 10, 10)
@@ -228,7 +233,7 @@ def composite_mask(
         sigma_g: gradient percentile ``σ_g`` in ``[0, 100]``.
 
     Returns:
-        ``bool`` mask ``(B, 1, H, W)``.
+        ``bool`` mask ``(B, 1, H, W)`` (``(0, 1, H, W)`` for an empty batch).
 
     Example:
         >>> error, image = torch.rand(2, 1, 20, 30), torch.rand(2, 3, 20, 30)

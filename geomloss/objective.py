@@ -263,7 +263,13 @@ def snippet_losses(
 
     Returns:
         dict with one scalar per enabled term (keys from `TERMS`) and ``"total"``
-        ``= Σ config.weights()[k] · terms[k]``.
+        ``= Σ config.weights()[k] · terms[k]``. An empty batch (``B = 0``) gives 0 for every
+        term.
+
+    Matches with a NaN or Inf coordinate count as invalid (as in `epipolar_loss` and
+    `reprojection_loss`), so a corrupt match never reaches the depth sampling and every term
+    stays finite. float16 / bfloat16 inputs work: the warps and the match terms compute their
+    geometry in float32.
 
     Example:
         >>> B, H, W = 1, 16, 24
@@ -286,6 +292,7 @@ def snippet_losses(
         check_tensor(d, f"depths[{s}]", ("B", 3, 1, None, None), like=images, sizes=sizes)
     check_tensor(T_12, "T_12", ("B", 4, 4), like=images, sizes=sizes)
     check_tensor(T_32, "T_32", ("B", 4, 4), like=images, sizes=sizes)
+    check_tensor(K, "K", ("...", 3, 3), like=images)
     if K.dim() == 2:
         check_tensor(K, "K", (3, 3), like=images)
     else:

@@ -53,7 +53,8 @@ def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Te
             the windows that fit, ``(H − 2, W − 2)`` (needs ``H, W ≥ 3``).
 
     Returns:
-        the SSIM map ``(B, C, H, W)``, or ``(B, C, H − 2, W − 2)`` for ``"valid"``.
+        the SSIM map ``(B, C, H, W)``, or ``(B, C, H − 2, W − 2)`` for ``"valid"`` (empty for
+        ``B = 0``).
 
     Example:
         >>> x = torch.rand(2, 3, 8, 10)
@@ -120,7 +121,7 @@ def photometric_error(
         padding: SSIM border handling, ``"reflect"`` or ``"valid"`` (see `ssim`).
 
     Returns:
-        the error map ``(B, 1, H, W)``, ≥ 0.
+        the error map ``(B, 1, H, W)``, ≥ 0 (empty for ``B = 0``).
 
     Example:
         >>> target = torch.rand(2, 3, 8, 10)
@@ -165,7 +166,8 @@ def smoothness_loss(
     ``(H−1) × W`` vertical ones, each mean over its own pairs and the batch) and the mean of
     ``d`` taken per image. The normalisation makes the term invariant to the scale of ``d``, so it
     cannot be lowered by shrinking the disparity. An image whose disparity has mean 0 is left
-    unnormalised (its term is 0 for a zero map), never ``0/0``.
+    unnormalised (its term is 0 for a zero map), never ``0/0``. An empty batch (``B = 0``)
+    gives 0 (with a zero gradient), or an empty map for ``reduction="none"``.
 
     Args:
         disp: disparity (or depth) ``(B, 1, H, W)``, positive, ``H, W ≥ 2``.
@@ -201,6 +203,10 @@ def smoothness_loss(
     sy = (d[..., 1:, :] - d[..., :-1, :]).abs() * wy
     if reduction == "none":
         return F.pad(sx, (0, 1, 0, 0)) + F.pad(sy, (0, 0, 0, 1))
+    if disp.shape[0] == 0:
+        # An empty batch has no pairs: the mean would be 0/0. The sums are 0 and keep the
+        # result attached to the graph (a zero, finite gradient).
+        return sx.sum() + sy.sum()
     return sx.mean() + sy.mean()
 
 
@@ -227,7 +233,8 @@ def masked_mean(
         per_image: return one mean per image ``(B,)`` instead of one over the whole batch.
 
     Returns:
-        a scalar, or ``(B,)`` with ``per_image=True``.
+        a scalar, or ``(B,)`` with ``per_image=True``. An empty batch (``B = 0``) gives 0
+        (``(0,)`` per image).
 
     Example:
         >>> x = torch.arange(8.0).reshape(2, 1, 2, 2)
@@ -241,7 +248,8 @@ def masked_mean(
     check_tensor(x, "x", ("B", "C", "H", "W"), sizes=sizes)
     dims = (1, 2, 3) if per_image else (0, 1, 2, 3)
     if mask is None:
-        return x.mean(dim=dims)
+        # An empty batch has no pixels: the sum (0) instead of the mean's 0/0.
+        return x.sum(dim=dims) if x.numel() == 0 else x.mean(dim=dims)
     w = check_mask(mask, "mask", x, sizes, channels=x.shape[1])
     num = (torch.where(w != 0, x, torch.zeros_like(x)) * w).sum(dim=dims)
     count = w.sum(dim=dims) * (x.shape[1] // w.shape[1])

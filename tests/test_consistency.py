@@ -394,3 +394,43 @@ def test_bad_inputs():
         multiview_consistency_loss(img, img, d, d, T, K, reduction="sum")
     with pytest.raises(ValueError, match="variant"):
         multiview_consistency_loss(img, img, d, d, T, K, variant="paper")
+
+
+# ----------------------------------------------------------------------------- hostile input
+def test_normalize_depth_of_non_positive_depth_stays_finite():
+    # The mean was clamped at finfo.tiny, so a negative map became about -1e38 (or -inf): the
+    # normaliser is now the mean |D|, which is the mean for positive depths.
+    neg = -torch.rand(2, 1, 4, 5) - 0.5
+    out = normalize_depth(neg)
+    assert torch.isfinite(out).all()
+    torch.testing.assert_close(out, -normalize_depth(-neg))
+    mixed = torch.tensor([1.0, -1.0, 2.0, -2.0]).view(1, 1, 2, 2)
+    out = normalize_depth(mixed)
+    assert torch.isfinite(out).all()
+    torch.testing.assert_close(out, mixed / 1.5)
+    big = torch.tensor([1e30, -1e30, 3e30, -3e30]).view(1, 1, 2, 2)
+    assert torch.isfinite(normalize_depth(big)).all()
+    assert normalize_depth(torch.zeros(1, 1, 2, 2)).eq(0).all()
+
+
+def test_empty_batch_gives_empty_or_zero_results():
+    d = torch.rand(0, 1, 6, 7, requires_grad=True)
+    img = torch.rand(0, 3, 6, 7)
+    mask = torch.ones(0, 1, 6, 7, dtype=torch.bool)
+    K = torch.tensor(ref.intrinsics(6, 7))
+    assert normalize_depth(d).shape == (0, 1, 6, 7)
+    assert scale_ratio(d, d, mask).shape == (0,)
+    loss = depth_consistency_loss(d, d, mask)
+    assert loss.item() == 0.0
+    loss.backward()
+    mv = multiview_consistency_loss(img.double(), img.double(), d.double(), d.double(),
+                                    torch.eye(4, dtype=torch.float64)[None][:0], K)
+    assert mv.item() == 0.0
+
+
+def test_numpy_arguments_are_type_errors_naming_them():
+    d = torch.rand(1, 1, 6, 7)
+    with pytest.raises(TypeError, match="depth"):
+        normalize_depth(d.numpy())
+    with pytest.raises(TypeError, match="scale"):
+        depth_consistency_loss(d, d, d > 0, scale=np.ones(1))

@@ -234,3 +234,26 @@ def test_sort_and_kthvalue_selection_paths_agree(seed, p, b, n):
     torch.testing.assert_close(a, c)
     full = torch.ones_like(valid)
     torch.testing.assert_close(_kth_smallest(v, None, p, False), _kth_smallest(v, full, p, True))
+
+
+# ----------------------------------------------------------------------------- hostile input
+@pytest.mark.parametrize("with_valid", [False, True])
+def test_empty_batch_gives_empty_masks(with_valid):
+    error, image = torch.rand(0, 1, 6, 7), torch.rand(0, 3, 6, 7)
+    valid = torch.ones(0, 1, 6, 7, dtype=torch.bool) if with_valid else None
+    for mask in (
+        composite_mask(error, image, valid),
+        error_percentile_mask(error, 90, valid),
+        gradient_percentile_mask(image, 90, valid),
+    ):
+        assert mask.dtype == torch.bool and mask.shape == (0, 1, 6, 7)
+
+
+def test_numpy_arguments_are_type_errors_naming_them():
+    error, image = torch.rand(1, 1, 6, 7), torch.rand(1, 3, 6, 7)
+    with pytest.raises(TypeError, match="error"):
+        composite_mask(error.numpy(), image)
+    with pytest.raises(TypeError, match="image"):
+        composite_mask(error, image.numpy())
+    with pytest.raises(TypeError, match="valid"):
+        composite_mask(error, image, np.ones((1, 1, 6, 7), dtype=bool))

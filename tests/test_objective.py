@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from geomloss.objective import ABLATIONS, TERMS, ObjectiveConfig, snippet_losses
 from geomloss.se3 import pose_vec_to_matrix
 from tests.reference import consistency_ref as cr
+from tests.reference.isolated import run_isolated
 from tests.reference.objective_ref import objective_ref
 
 H, W = 10, 14
@@ -310,3 +311,75 @@ def test_config_fields_are_documented() -> None:
     for f in fields(ObjectiveConfig):
         assert f"{f.name}:" in doc, f.name
     assert set(TERMS) >= set(ObjectiveConfig().weights())
+
+
+# ----------------------------------------------------------------------------- hostile input
+def test_nonfinite_valid_matches_are_invalid_and_never_crash() -> None:
+    # A NaN match marked valid used to reach grid_sample(padding_mode="border") in the
+    # re-projection term and segfault in backward: fresh interpreter, so a regression is one
+    # failing test.
+    out = run_isolated(
+        """
+        import torch
+        from geomloss.objective import ObjectiveConfig, snippet_losses
+        from tests.test_objective import _inputs
+        for dtype in (torch.float32, torch.float64):
+            images, depths, T_12, T_32, K, matches, valid = _inputs(31, dtype=dtype)
+            valid[:] = True
+            bad = matches.clone()
+            bad[0, 0, 0, 0] = float("nan")
+            bad[1, 1, 2, 3] = float("inf")
+            bad[0, 1, 3] = float("nan")
+            usable = valid.clone()
+            usable[0, 0, 0] = usable[1, 1, 2] = usable[0, 1, 3] = False
+            depths.requires_grad_()
+            T_12 = T_12.clone().requires_grad_()
+            terms = snippet_losses(ObjectiveConfig(), images, depths, T_12, T_32, K, bad, valid)
+            terms["total"].backward()
+            assert all(torch.isfinite(v) for v in terms.values()), terms
+            assert torch.isfinite(depths.grad).all() and torch.isfinite(T_12.grad).all()
+            ref = snippet_losses(ObjectiveConfig(), images, depths, T_12, T_32, K, matches, usable)
+            for key in ref:
+                torch.testing.assert_close(terms[key], ref[key])
+        print("ok")
+        """
+    )
+    assert out.strip() == "ok"
+
+
+@pytest.mark.parametrize("name", ["baseline", "mask"])
+def test_empty_batch_gives_zero_terms(name: str) -> None:
+    images, depths, T_12, T_32, K, matches, valid = _inputs(32, dtype=torch.float32)
+    depths0 = depths[:0].clone().requires_grad_()
+    for K0 in (K[0], K[:0]):
+        terms = snippet_losses(
+            ABLATIONS[name], images[:0], depths0, T_12[:0], T_32[:0], K0, matches[:0], valid[:0]
+        )
+        assert set(terms) == set(ABLATIONS[name].weights()) | {"total"}
+        for key, value in terms.items():
+            assert value.shape == () and value.item() == 0.0, key
+        terms["total"].backward()
+
+
+def test_numpy_arguments_are_type_errors_naming_them() -> None:
+    images, depths, T_12, T_32, K, matches, valid = _inputs(33, dtype=torch.float32)
+    args = dict(images=images, depths=depths, T_12=T_12, T_32=T_32, K=K, matches=matches,
+                valid=valid)
+    for name in args:
+        for value in (args[name].numpy(), args[name][0].numpy()):
+            bad = dict(args, **{name: value})
+            with pytest.raises(TypeError, match=name):
+                snippet_losses(ObjectiveConfig(), **bad)
+
+
+def test_half_precision_runs_and_is_finite() -> None:
+    images, depths, T_12, T_32, K, matches, valid = _inputs(34, dtype=torch.float32)
+    ref = snippet_losses(ABLATIONS["multiview"], images, depths, T_12, T_32, K, matches, valid)
+    for half in (torch.float16, torch.bfloat16):
+        xs = [x.to(half) for x in (images, depths, T_12, T_32, K, matches)]
+        xs[1].requires_grad_()
+        terms = snippet_losses(ABLATIONS["multiview"], *xs, valid)
+        terms["total"].backward()
+        assert all(torch.isfinite(v) for v in terms.values()), (half, terms)
+        assert torch.isfinite(xs[1].grad).all()
+        assert abs(terms["total"].item() - ref["total"].item()) < 0.1 * ref["total"].item()

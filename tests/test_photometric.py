@@ -313,3 +313,29 @@ def test_bad_inputs():
         smoothness_loss(torch.rand(1, 1, 1, 5), torch.rand(1, 3, 1, 5))
     with pytest.raises(ValueError, match="reduction"):
         smoothness_loss(torch.rand(1, 1, 5, 5), x, reduction="sum")
+
+
+# ----------------------------------------------------------------------------- hostile input
+def test_empty_batch_gives_zero_or_empty_results():
+    x, d = torch.rand(0, 3, 6, 7), torch.rand(0, 1, 6, 7, requires_grad=True)
+    loss = smoothness_loss(d, x)
+    assert loss.shape == () and loss.item() == 0.0
+    loss.backward()
+    assert smoothness_loss(d, x, reduction="none").shape == (0, 1, 6, 7)
+    assert ssim(x, x).shape == (0, 3, 6, 7)
+    assert photometric_error(x, x).shape == (0, 1, 6, 7)
+    assert masked_mean(x).item() == 0.0
+    assert masked_mean(x, torch.ones(0, 1, 6, 7, dtype=torch.bool)).item() == 0.0
+    assert masked_mean(x, per_image=True).shape == (0,)
+
+
+def test_numpy_arguments_are_type_errors_naming_them():
+    x, d = torch.rand(1, 3, 6, 7), torch.rand(1, 1, 6, 7)
+    calls = {
+        "disp": lambda: smoothness_loss(d.numpy(), x),
+        "y": lambda: ssim(x, x.numpy()),
+        "mask": lambda: masked_mean(x, np.ones((1, 1, 6, 7), dtype=bool)),
+    }
+    for name, call in calls.items():
+        with pytest.raises(TypeError, match=f"^{name}: "):
+            call()
