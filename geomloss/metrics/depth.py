@@ -433,6 +433,11 @@ def make3d_center_crop(image: Any) -> Any:
         >>> make3d_center_crop(np.zeros((3, 1704, 2272))).shape
         (3, 1136, 2272)
     """
+    if not isinstance(image, np.ndarray | torch.Tensor) or image.ndim < 2:
+        raise TypeError(
+            f"image: expected a NumPy array or tensor (..., H, W), got {type(image).__name__}"
+            + (f" of shape {tuple(image.shape)}" if hasattr(image, "shape") else "")
+        )
     h, w = image.shape[-2], image.shape[-1]
     new_h = w // 2
     if new_h > h or new_h == 0:
