@@ -34,7 +34,7 @@ __all__ = [
 ]
 
 # Points closer than this to the source camera plane (in depth units) count as behind it; the same
-# threshold as the warp's validity mask (DESIGN §4.1, "z_s > eps").
+# threshold as the warp's validity mask ("z_s > eps"; docs: Projection and warping).
 _MIN_DEPTH = 1e-3
 
 

@@ -1,4 +1,4 @@
-"""The paper's composite pixel-selection mask (DESIGN §4.7; final refinement stage).
+"""The paper's composite pixel-selection mask (docs: Photometric losses; final refinement stage).
 
 Per image: drop the pixels whose photometric error is above the ``σ_e``-th percentile, keep the
 pixels whose image-gradient magnitude is in the top ``100 − σ_g`` per cent, and multiply with the
@@ -140,7 +140,7 @@ def error_percentile_mask(
     ``k = max(1, ⌈percentile·n/100⌉)`` (nearest rank), so with distinct values exactly ``k``
     pixels survive (90 → the highest 10 % are dropped); ties at the threshold are kept. The
     threshold is computed without gradient. This is the ``σ_e`` half of the composite mask
-    (DESIGN §4.7).
+    (docs: Photometric losses).
 
     Args:
         error: per-pixel error ``(B, 1, H, W)``, e.g. from
@@ -175,7 +175,7 @@ def gradient_percentile_mask(
     threshold of image ``b`` is the ``k``-th *largest* magnitude among its ``n`` valid pixels,
     ``k = max(1, ⌈(100 − percentile)·n/100⌉)``, and pixels ``≥`` it are kept (90 → about 10 %
     kept; ties kept, so a constant image keeps every pixel). Computed without gradient. This is
-    the ``σ_g`` half of the composite mask (DESIGN §4.7).
+    the ``σ_g`` half of the composite mask (docs: Photometric losses).
 
     Args:
         image: ``(B, C, H, W)``, ``H, W ≥ 2``.
@@ -211,7 +211,9 @@ def composite_mask(
     sigma_e: float = 90.0,
     sigma_g: float = 90.0,
 ) -> torch.Tensor:
-    r"""The paper's composite mask: low error **and** strong gradient **and** valid (DESIGN §4.7).
+    r"""The paper's composite mask: low error **and** strong gradient **and** valid.
+
+    See the Photometric losses page of the docs (composite mask).
 
     $$
     M = [\,e \le P_{\sigma_e}(e)\,]

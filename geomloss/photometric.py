@@ -2,7 +2,8 @@
 
 Paper: Shen et al., *Self-Supervised Learning of Depth and Motion Under Photometric
 Inconsistency*, ICCV-W 2019, Eqs. 2–5. The printed SSIM denominator (``μx²μy²`` and ``σx + σy``)
-has typos; this module implements the standard SSIM of Wang et al. (2004), see DESIGN §4.2.
+has typos; this module implements the standard SSIM of Wang et al. (2004), see the Losses
+overview page of the docs (corrections to the printed equations).
 
 All functions take images ``(B, C, H, W)`` with values in ``[0, 1]`` (the SSIM constants
 ``c1 = 0.01²`` and ``c2 = 0.03²`` assume a dynamic range of 1), in float32 or float64.

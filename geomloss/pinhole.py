@@ -1,9 +1,10 @@
 """Pinhole camera: pixel grids, back-projection, projection and intrinsics scaling.
 
-Conventions (DESIGN §2): pixel coordinates are ``(x, y) = (column, row)`` with **pixel centres
-at integers**, so an image of width ``W`` spans ``x ∈ [0, W − 1]``. Intrinsics are upper
-triangular pinhole matrices ``K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` of shape ``(B, 3, 3)``
-or ``(3, 3)`` (shared by the batch). Points and depths are in the camera frame, ``z`` forward.
+Conventions (see the Conventions page of the docs): pixel coordinates are ``(x, y) = (column, row)``
+with **pixel centres at integers**, so an image of width ``W`` spans ``x ∈ [0, W − 1]``. Intrinsics
+are upper triangular pinhole matrices ``K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` of shape
+``(B, 3, 3)`` or ``(3, 3)`` (shared by the batch). Points and depths are in the camera frame,
+``z`` forward.
 
 Points behind the camera (``z ≤ eps``) are never projected "mirrored": `project` gives them
 the pixel coordinates ``(BEHIND_CAMERA, BEHIND_CAMERA) = (−1e4, −1e4)``, far outside any image,

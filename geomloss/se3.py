@@ -1,9 +1,9 @@
 """SO(3) / SE(3) maps, pose conversions and triplet chaining.
 
-Conventions (DESIGN §2): poses are ``(..., 4, 4)`` column-vector matrices ``[[R, t], [0, 1]]``;
-``T_ab`` maps points from frame ``b`` into frame ``a`` (``X_a = R X_b + t``). se(3) tangents are
-``[rho, omega]`` (translation part first). Every function takes any leading batch dims and works in
-float32 and float64.
+Conventions (see the Conventions page of the docs): poses are ``(..., 4, 4)`` column-vector matrices
+``[[R, t], [0, 1]]``; ``T_ab`` maps points from frame ``b`` into frame ``a`` (``X_a = R X_b + t``).
+se(3) tangents are ``[rho, omega]`` (translation part first). Every function takes any leading batch
+dims and works in float32 and float64.
 
 Numerical care (in the style of pytorch3d): every coefficient with a removable singularity
 (``sin t / t``, ``(1 - cos t) / t**2``, ``(t - sin t) / t**3``, the ``V^-1`` coefficient) is a
@@ -555,7 +555,7 @@ def triplet_pose(T_12: torch.Tensor, T_32: torch.Tensor) -> torch.Tensor:
 
     With target frame 2 the pose network gives ``T_12`` (paper: $T_{2\to1}$) and
     ``T_32`` ($T_{2\to3}$); ``T_31`` maps frame-1 points into frame 3 through frame 2
-    (DESIGN §4.6, paper Eq. 9). **The paper prints** $T_{1\to3} = T_{2\to1}^{-1}
+    (paper Eq. 9; docs: SE(3) and SO(3)). **The paper prints** $T_{1\to3} = T_{2\to1}^{-1}
     T_{2\to3}$, the product in the opposite (camera-pose) convention; with its own Eq. 1 the
     order implemented here is the correct one: ``transform_points(T_31, X_1) ==
     transform_points(T_32, transform_points(se3_inverse(T_12), X_1))``.

@@ -1,7 +1,7 @@
 """Inverse warping (paper Eq. 1): resample a source image into the target view.
 
 For every target pixel ``p_t`` with depth ``D_t(p_t)`` and the pose ``T_st = [R | t]`` (target
-frame → source frame, DESIGN §2)::
+frame → source frame; see the Conventions page of the docs)::
 
     p_s ~ K_s (R · D_t(p_t) · K_t⁻¹ p̃_t + t) = D_t(p_t) · (K_s R K_t⁻¹) p̃_t + K_s t
 
@@ -202,10 +202,10 @@ def inverse_warp(
     skipped: a singular ``K`` there makes every pixel invalid.
 
     ``source`` may have any number of channels: resample every source-frame map (image, depth,
-    features, …) in **one** call by stacking them along ``C`` (DESIGN §8): the geometry is then
-    computed once and one ``grid_sample`` serves all maps (one launch and one grid read on a
-    GPU). Source and target sizes may differ (``K_source`` then describes the
-    source resolution). Gradients flow to ``source``, ``depth_target``, ``T_st`` and both ``K``.
+    features, …) in **one** call by stacking them along ``C`` (docs: Projection and warping): the
+    geometry is then computed once and one ``grid_sample`` serves all maps (one launch and one grid
+    read on a GPU). Source and target sizes may differ (``K_source`` then describes the source
+    resolution). Gradients flow to ``source``, ``depth_target``, ``T_st`` and both ``K``.
 
     Args:
         source: ``(B, C, H_s, W_s)`` source image (``H_s, W_s ≥ 2``).
@@ -259,7 +259,8 @@ def inverse_warp(
             projected_depth=out.projected_depth.clamp(-big, big).to(source.dtype),
         )
 
-    # The two per-batch matrices of DESIGN §8 (3×3 work, negligible next to the image).
+    # The two per-batch matrices M and b of the module docstring (3×3 work, negligible next to
+    # the image).
     K_t_inv = torch.linalg.inv_ex(K_t).inverse  # no error check: no host sync
     M = torch.matmul(torch.matmul(K_s, T_st[:, :3, :3]), K_t_inv)
     b = torch.matmul(K_s, T_st[:, :3, 3:]).squeeze(-1)

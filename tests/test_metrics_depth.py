@@ -1,4 +1,4 @@
-"""geomloss.metrics.depth against the plain NumPy references (DESIGN §5.1–5.2)."""
+"""geomloss.metrics.depth against the plain NumPy references (docs: Evaluation)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""geomloss.metrics.trajectory against the plain NumPy references (DESIGN §5.3–5.4)."""
+"""geomloss.metrics.trajectory against the plain NumPy references (docs: Evaluation)."""
 
 from __future__ import annotations
 

@@ -23,8 +23,8 @@ MODULES = [
     "geomloss.metrics.trajectory_io",
 ]
 
-# DESIGN §3: the names are part of the product.
-DESIGN_NAMES = {
+# The public API, documented in docs/api/: the names are part of the product.
+PUBLIC_NAMES = {
     "geomloss.se3": ["so3_exp", "so3_log", "se3_exp", "se3_log", "se3_inverse", "transform_points",
                      "pose_vec_to_matrix", "matrix_to_pose_vec", "euler_to_matrix", "triplet_pose"],
     "geomloss.pinhole": ["pixel_grid", "backproject", "project", "scale_intrinsics"],
@@ -62,10 +62,10 @@ def test_every_public_callable_has_a_docstring_with_an_example(module_name: str)
         assert ">>>" in doc, f"{module_name}.{name} has no runnable example"
 
 
-@pytest.mark.parametrize("module_name", list(DESIGN_NAMES))
-def test_design_names_exist(module_name: str) -> None:
+@pytest.mark.parametrize("module_name", list(PUBLIC_NAMES))
+def test_public_names_exist(module_name: str) -> None:
     module = importlib.import_module(module_name)
-    for name in DESIGN_NAMES[module_name]:
+    for name in PUBLIC_NAMES[module_name]:
         assert name in module.__all__, f"{module_name}.{name}"
 
 

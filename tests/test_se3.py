@@ -461,7 +461,7 @@ def test_triplet_pose(dtype, seed, shape):
     X_1 = _t(rng.normal(size=shape + (6, 3)) * 3, dtype)
     T_31 = se3.triplet_pose(T_12, T_32)
     tol = 10 * TOL[dtype]["atol"]
-    # DESIGN §4.6: frame 1 -> frame 2 (by T_12^-1) -> frame 3 (by T_32).
+    # Paper Eq. 9 (docs: SE(3) and SO(3)): frame 1 -> frame 2 (by T_12^-1) -> frame 3 (by T_32).
     torch.testing.assert_close(
         se3.transform_points(T_31, X_1),
         se3.transform_points(T_32, se3.transform_points(se3.se3_inverse(T_12), X_1)),

@@ -1,4 +1,4 @@
-"""Evaluate the depth network on the KITTI Eigen split (DESIGN §5.1), real or synthetic.
+"""Evaluate the depth network on the KITTI Eigen split (docs: Evaluation), real or synthetic.
 
 Usage::
 

@@ -1,4 +1,4 @@
-"""Evaluate the pose network on KITTI odometry sequences (DESIGN §5.3-5.4).
+"""Evaluate the pose network on KITTI odometry sequences (docs: Evaluation, ego-motion).
 
 Usage::
 

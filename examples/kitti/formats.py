@@ -1,6 +1,6 @@
 """Readers for the KITTI raw and odometry file formats, and the velodyne ground-truth depth.
 
-Layouts (DESIGN §6)::
+Layouts (docs: KITTI data)::
 
     <raw>/<date>/calib_cam_to_cam.txt      read_calib_cam_to_cam  -> CamToCamCalib
     <raw>/<date>/calib_velo_to_cam.txt     read_calib_rigid       -> RigidCalib (velo -> cam 0)
@@ -13,8 +13,8 @@ Layouts (DESIGN §6)::
     <odo>/poses/XX.txt                     read_odometry_poses    -> (N, 4, 4) float64
     split files ("<date>/<drive> <frame> <l|r>")  read_split -> list[SplitEntry]
 
-Ground truth depth for the Eigen protocol (DESIGN §5.1) is :func:`velodyne_to_depth_map` /
-:func:`generate_depth_map` / :func:`velodyne_depth_map` (by drive and frame name), the same
+Ground truth depth for the Eigen protocol (docs: Evaluation) is :func:`velodyne_to_depth_map`
+/ :func:`generate_depth_map` / :func:`velodyne_depth_map` (by drive and frame name), the same
 computation as monodepth2's ``generate_depth_map`` (vectorised; identical output), and
 :func:`export_gt_depth` writes the depths of a split to one ``.npz`` like monodepth2's
 ``export_gt_depth.py``::
@@ -185,7 +185,7 @@ class RigidCalib:
 
     @property
     def matrix(self) -> np.ndarray:
-        """(4, 4) homogeneous transform (``T_to_from`` in the DESIGN §2 naming)."""
+        """(4, 4) homogeneous transform (``T_to_from`` in the naming of the docs' Conventions)."""
         M = np.eye(4)
         M[:3, :3], M[:3, 3] = self.R, self.T
         return M
@@ -483,7 +483,7 @@ def write_split(path: PathLike, entries: Iterable[SplitEntry], pad: bool = True)
 
 
 # ---------------------------------------------------------------------------------------------
-# ground-truth depth from the velodyne (DESIGN §5.1, monodepth2's generate_depth_map)
+# ground-truth depth from the velodyne (docs: KITTI data; monodepth2's generate_depth_map)
 # ---------------------------------------------------------------------------------------------
 
 

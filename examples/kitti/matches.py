@@ -11,8 +11,8 @@ direct frame-1 <-> frame-3 match of its frame-1 keypoint lands on the same frame
 mistake consistently.
 
 Everything here is NumPy + OpenCV on ``uint8`` images at the training resolution; the output
-follows the library's convention (DESIGN §2): rows ``(x_t, y_t, x_s, y_s)`` in pixels, target
-first, pixel centres at integers, padding through ``valid`` only.
+follows the library's convention (docs: Conventions): rows ``(x_t, y_t, x_s, y_s)`` in pixels,
+target first, pixel centres at integers, padding through ``valid`` only.
 
 Example:
     >>> import numpy as np

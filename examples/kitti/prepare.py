@@ -566,9 +566,9 @@ def write_velodyne_gt(dump: str | os.PathLike, raw_root: str | os.PathLike,
                       snippets: Sequence[Snippet], workers: int = 1, quiet: bool = False) -> int:
     """Write ``<seq>/gt/<target>.npz`` (``depth`` (H0, W0) float32, 0 = no point) for raw targets.
 
-    The depth is :func:`examples.kitti.formats.velodyne_depth_map` (DESIGN §5.1: velodyne-x
-    depth, smallest depth per pixel) at the original resolution, for evaluation dumps (e.g. the
-    Eigen test split). Existing files are kept. Returns the number of files written.
+    The depth is :func:`examples.kitti.formats.velodyne_depth_map` (velodyne-x depth, smallest depth
+    per pixel; docs: KITTI data) at the original resolution, for evaluation dumps (e.g. the Eigen
+    test split). Existing files are kept. Returns the number of files written.
     """
     jobs = []
     for s in snippets:

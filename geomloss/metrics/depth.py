@@ -1,4 +1,4 @@
-"""Depth evaluation: the KITTI Eigen-split protocol and the Make3D protocol (DESIGN §5.1–5.2).
+"""Depth evaluation: the KITTI Eigen-split protocol and the Make3D protocol (docs: Evaluation).
 
 Everything here is evaluation code, not a loss: inputs may be NumPy arrays or torch tensors (any
 floating dtype, any device), the arithmetic is done in float64 and the results are plain Python
@@ -349,7 +349,7 @@ def evaluate_depth(
     resize: bool = True,
     disparity: bool = False,
 ) -> DepthEvaluation:
-    r"""KITTI Eigen-split depth evaluation (DESIGN §5.1), image by image, then averaged.
+    r"""KITTI Eigen-split depth evaluation (docs: Evaluation), image by image, then averaged.
 
     For each image: resize the prediction to the ground-truth size (bilinear, half-pixel centres
     as ``cv2.INTER_LINEAR``); valid pixels are ``min_depth < gt < max_depth`` inside the crop;
@@ -456,7 +456,7 @@ def evaluate_make3d(
     min_depth: float = 0.0,
     clamp_min: float = 1e-3,
 ) -> DepthEvaluation:
-    r"""Make3D depth evaluation (DESIGN §5.2), image by image, then averaged.
+    r"""Make3D depth evaluation (docs: Evaluation), image by image, then averaged.
 
     The 55×305 laser ground truth is cut to its middle ``gt_rows`` = 21 rows (rows 17–37), which
     cover the 2:1 centre crop the network saw (`make3d_center_crop`); the prediction is

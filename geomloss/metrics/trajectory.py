@@ -1,12 +1,12 @@
 """Trajectory evaluation: SfMLearner's snippet ATE, Umeyama alignment, Sim(3) APE, chaining of
-3-view snippet predictions and a rotation error (DESIGN §5.3–5.4).
+3-view snippet predictions and a rotation error (protocols: the Evaluation page of the docs).
 
 Inputs may be NumPy arrays or torch tensors; everything is computed in float64 (trajectories of
 thousands of metres lose centimetres in float32) and returned as Python floats or NumPy float64
-arrays. Poses follow DESIGN §2: ``T_ab`` maps points from frame ``b`` into frame ``a``; a
-camera-to-world pose of frame ``i`` is ``T_w_i`` (KITTI's ``poses/XX.txt``), whose translation
-is the camera centre in world coordinates. Wherever a pose is accepted, ``(..., 4, 4)`` and the
-KITTI ``(..., 3, 4)`` rows both work.
+arrays. Poses follow the Conventions page of the docs: ``T_ab`` maps points from frame ``b`` into
+frame ``a``; a camera-to-world pose of frame ``i`` is ``T_w_i`` (KITTI's ``poses/XX.txt``), whose
+translation is the camera centre in world coordinates. Wherever a pose is accepted, ``(..., 4, 4)``
+and the KITTI ``(..., 3, 4)`` rows both work.
 """
 
 from __future__ import annotations
@@ -154,7 +154,7 @@ def snippet_ate(gt: Any, pred: Any) -> float | np.ndarray:
     **This is sqrt(SSE) / N, not an RMSE** (an RMSE divides by N inside the root); it is the
     number every KITTI-odometry 09/10 table since SfMLearner (Zhou et al. 2017) reports, so it is
     kept exactly, including its dependence on the snippet length N (3- and 5-frame numbers are
-    not comparable). The definition (DESIGN §5.3, SfMLearner's ``compute_ate``): with positions
+    not comparable). The definition (docs: Evaluation; SfMLearner's ``compute_ate``): with positions
     expressed relative to the snippet's first frame, shift the prediction so the first positions
     coincide, $\hat p = p + (g_0 - p_0)$, scale by
     $s = \sum g\cdot\hat p / \sum \hat p^2$, then the formula above. No rotation is fitted.
@@ -370,7 +370,9 @@ class APEResult:
 
 
 def absolute_trajectory_error(gt: Any, est: Any, align: str = "sim3") -> APEResult:
-    r"""Absolute position error (APE / ATE) of a full trajectory after alignment (DESIGN §5.4).
+    r"""Absolute position error (APE / ATE) of a full trajectory after alignment.
+
+    The protocol is the one of the docs' Evaluation page (full trajectory, paper Table 5).
 
     The estimate is aligned to the ground truth by a Umeyama fit on positions (``"sim3"``, for
     monocular methods whose scale is unknown; ``"se3"``; or ``"none"``), then the per-frame error
@@ -442,11 +444,13 @@ def _average_poses(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
 
 
 def chain_snippets(T_12: Any, T_32: Any) -> np.ndarray:
-    r"""Chain 3-view snippet pose predictions into one camera-to-world trajectory (DESIGN §5.4).
+    r"""Chain 3-view snippet pose predictions into one camera-to-world trajectory.
+
+    The docs' Evaluation page (full trajectory, paper Table 5) describes the protocol.
 
     **Input format.** Snippet ``k`` (k = 0 … K−1) holds frames ``(k, k+1, k+2)`` with target
     (middle) frame ``k+1``; the pose network's two outputs for it are, in our ``T_st``
-    convention (target → source, DESIGN §2, the paper's $T_{2\to1}$ and $T_{2\to3}$):
+    convention (target → source, docs: Conventions; the paper's $T_{2\to1}$ and $T_{2\to3}$):
 
     * ``T_12[k]`` = $T_{k,\,k+1}$ (maps frame k+1 points into frame k),
     * ``T_32[k]`` = $T_{k+2,\,k+1}$ (maps frame k+1 points into frame k+2).

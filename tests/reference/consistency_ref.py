@@ -1,8 +1,9 @@
 """Plain NumPy references for geomloss.consistency, and an analytic rigid test scene.
 
-Everything here is written from the math (DESIGN §4.1, §4.2, §4.6), per image with NumPy, never
-a copy of the torch code: a per-pixel inverse warp with a zeros-padded bilinear sampler, SSIM
-with a reflection-padded 3x3 box filter, and the Eq. 8 / Eq. 9 reductions.
+Everything here is written from the math (paper Eqs. 1–3, 5, 8, 9; docs: Projection and warping,
+Photometric losses, Geometric losses), per image with NumPy, never a copy of the torch code: a
+per-pixel inverse warp with a zeros-padded bilinear sampler, SSIM with a reflection-padded 3x3 box
+filter, and the Eq. 8 / Eq. 9 reductions.
 
 The scene: a textured plane ``n . X = d`` (world frame) seen by pinhole cameras at known poses;
 image and depth are rendered by ray-plane intersection, so the true depth and poses are exact.

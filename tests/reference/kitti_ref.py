@@ -1,4 +1,4 @@
-"""Loop reference for the KITTI velodyne ground-truth depth map (DESIGN §5.1).
+"""Loop reference for the KITTI velodyne ground-truth depth map (docs: KITTI data, Evaluation).
 
 Written point by point from the protocol text (monodepth2's ``generate_depth_map``: x_velo >= 0,
 P_rect · R_rect_00 · T_velo_to_cam, u = round(u) - 1, in-bounds, smallest value per pixel,

@@ -1,4 +1,6 @@
-"""Plain NumPy references for ``geomloss.masks`` (DESIGN §4.7), written from the definitions.
+"""Plain NumPy references for ``geomloss.masks``, written from the definitions.
+
+The definitions are those of the composite mask (docs: Photometric losses).
 
 Percentiles use the nearest-rank rule on each image's valid pixels, by sorting them:
 * error mask keeps pixels with ``error ≤ e_(k)``, ``k = max(1, ceil(σ_e·n/100))`` (ascending order);

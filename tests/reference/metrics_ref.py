@@ -1,5 +1,6 @@
-"""Plain NumPy references for geomloss.metrics (written from DESIGN §5, independently of the torch
-code: per-element loops and textbook formulas, no shared helpers with the library)."""
+"""Plain NumPy references for geomloss.metrics (written from the protocols of the docs' Evaluation
+page, independently of the torch code: per-element loops and textbook formulas, no shared helpers
+with the library)."""
 
 from __future__ import annotations
 

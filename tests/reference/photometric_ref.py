@@ -1,7 +1,8 @@
 """Plain NumPy references for ``geomloss.photometric`` (written from the math, not from the code).
 
 Everything works on float64 NumPy arrays with explicit loops over the 3×3 windows and an explicit
-reflection padding, so that a reader can check each line against DESIGN §4.2–4.3.
+reflection padding, so that a reader can check each line against the paper's Eqs. 2–5 as
+corrected in the docs (Losses overview; Photometric losses).
 """
 
 from __future__ import annotations

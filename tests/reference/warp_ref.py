@@ -1,8 +1,9 @@
 """Plain NumPy references for geomloss.pinhole and geomloss.warp.
 
-Written straight from the maths (DESIGN §4.1), one pixel at a time, in float64, without looking
-at the torch code: pixel centres at integers, x = column, bilinear sampling with zero or border
-padding done by hand. Sizes in the tests are small, so the loops are fast enough.
+Written straight from the maths (paper Eq. 1; docs: Projection and warping), one pixel at a time, in
+float64, without looking at the torch code: pixel centres at integers, x = column, bilinear sampling
+with zero or border padding done by hand. Sizes in the tests are small, so the loops are fast
+enough.
 """
 
 from __future__ import annotations
