@@ -203,10 +203,10 @@ def test_torchrun_two_processes(tiny, tmp_path) -> None:
     assert summary["ranks_in_sync"] and summary["max_param_diff_across_ranks"] == 0.0
     # Only rank 0 writes: one of each file, one TensorBoard event file, no leftovers.
     assert sorted(p.name for p in out.iterdir()) == [
-        "checkpoint.pt", "history.jsonl", "summary.json", "tb"]
+        "checkpoint.pt", "history.jsonl", "settings.json", "summary.json", "tb"]
     assert len(list((out / "tb").iterdir())) == 1
     assert len(_history(out)) == 2
-    ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=True)
     assert ckpt["world_size"] == 2 and len(ckpt["rng"]) == 2
 
 
