@@ -97,6 +97,14 @@ def test_stage_schedule() -> None:
         train_mod.parse_args(["--data", "x", "--steps", "2", "--pretrain-steps", "3"])
 
 
+def test_depth_variant_reaches_every_stage() -> None:
+    a = train_mod.parse_args(["--data", "x", "--config", "mask", "--steps", "8",
+                              "--depth-variant", "projected"])
+    assert {train_mod.stage_config(a, i)[1].depth_variant for i in range(8)} == {"projected"}
+    a = train_mod.parse_args(["--data", "x", "--config", "mask"])
+    assert train_mod.objective_config(a).depth_variant == "mean_aligned"  # the paper's
+
+
 def test_learning_rate_schedule(tiny, tmp_path) -> None:
     a = train_mod.parse_args(["--data", "x", "--steps", "8", "--lr", "0.5"])
     assert [train_mod.learning_rate(a, i) for i in range(8)] == [0.5] * 8  # the paper: constant
@@ -406,7 +414,8 @@ def test_run_folder_records_settings(two_steps) -> None:
 
 @pytest.mark.parametrize("change", [("--lr", "1e-3"), ("--batch-size", "1"), ("--seed", "1"),
                                     ("--num-scales", "2"), ("--resnet", "34"),
-                                    ("--config", "epipolar"), ("--depth-output", "log")])
+                                    ("--config", "epipolar"), ("--depth-output", "log"),
+                                    ("--depth-variant", "projected")])
 def test_resume_refuses_changed_settings(tiny, two_steps, tmp_path, change) -> None:
     out = _copy(two_steps, tmp_path)
     before = (out / "history.jsonl").read_text()

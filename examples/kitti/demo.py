@@ -126,7 +126,8 @@ def _train(args: argparse.Namespace, dump: Path, t0: float) -> dict[str, Path]:
                    "--lr", str(args.lr),
                    "--num-scales", str(args.num_scales), "--depth-output", args.depth_output,
                    "--pose-scale", str(args.pose_scale), "--pose-channels", args.pose_channels,
-                   "--depth-downsample", str(args.depth_downsample), "--flip", args.flip]
+                   "--depth-downsample", str(args.depth_downsample), "--flip", args.flip,
+                   "--depth-variant", args.depth_variant]
             if args.lr_decay_at is not None:
                 cmd += ["--lr-decay-at", str(args.lr_decay_at)]
             log = open(runs[c] / "train.log", "w")  # noqa: SIM115 (closed when it ends)
@@ -352,6 +353,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--light-blobs", type=float, default=0.0, help="moving light / shadow")
     p.add_argument("--cars", default="default", choices=("default", "none", "many"),
                    help="moving cars")
+    p.add_argument("--depth-variant", default="mean_aligned", choices=("mean_aligned", "projected"),
+                   help="depth comparison of the consistency terms (the paper's: mean_aligned)")
     p.add_argument("--flip", default="none", choices=("image-centre", "principal-point", "none"),
                    help="horizontal flip augmentation of the training snippets (train --flip)")
     p.add_argument("--no-plots", action="store_true", help="table only")

@@ -99,7 +99,7 @@ SETTINGS = (
     "data", "config", "pretrain_steps", "refine_steps", "batch_size", "lr", "lr_decay_at",
     "lr_decay", "beta1", "beta2", "resnet", "pretrained", "pose_channels", "rotation",
     "min_depth", "max_depth", "depth_output", "depth_downsample", "pose_scale", "num_scales",
-    "beta", "seed",
+    "beta", "depth_variant", "seed",
     "clip_grad", "no_augment", "flip",
 )
 
@@ -159,6 +159,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--beta", type=float, default=None,
                    help="smoothness weight (default: the configuration's, the paper's 0.1)")
+    p.add_argument("--depth-variant", default=None, choices=("mean_aligned", "projected"),
+                   help="depth comparison of the consistency terms (default: the configuration's, "
+                   "the paper's mean alignment; projected: the exact one, SC-SfMLearner's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2, help="DataLoader worker processes")
     p.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: cuda if available)")
@@ -237,12 +240,14 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 
 def objective_config(args: argparse.Namespace) -> ObjectiveConfig:
-    """The ablation row ``--config`` (with ``--num-scales`` and ``--beta`` if given)."""
+    """The ablation row ``--config`` (with ``--num-scales``, ``--beta``, ``--depth-variant``)."""
     cfg = ABLATIONS[args.config]
     if getattr(args, "num_scales", None):
         cfg = dataclasses.replace(cfg, num_scales=args.num_scales)
     if getattr(args, "beta", None) is not None:
         cfg = dataclasses.replace(cfg, beta=args.beta)
+    if getattr(args, "depth_variant", None) is not None:
+        cfg = dataclasses.replace(cfg, depth_variant=args.depth_variant)
     return cfg
 
 
