@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from examples.kitti import formats as F
 from examples.kitti.synthetic import SyntheticKitti, generate
+from tests.reference.common import rodrigues
 from tests.reference.kitti_ref import depth_map_ref, md2_generate_depth_map
 
 H, W = 48, 156
@@ -279,9 +280,9 @@ def test_depth_map_matches_loop_reference(seed: int, vel_depth: bool, n: int) ->
     K = np.array([[8.0, 0, 8.2], [0, 8.0, 4.1], [0, 0, 1]])
     P = np.hstack([K, (K @ rng.normal(0, 0.3, 3))[:, None]])
     ang = rng.normal(0, 0.05, 3)
-    Rr = _rot(ang)
+    Rr = rodrigues(ang)
     perm = np.array([[0.0, -1, 0], [0, 0, -1], [1, 0, 0]])
-    Rv, Tv = _rot(-ang[::-1]) @ perm, rng.normal(0, 0.3, 3)
+    Rv, Tv = rodrigues(-ang[::-1]) @ perm, rng.normal(0, 0.3, 3)
     S = np.array([w, h], float)
     cal = F.CamToCamCalib({c: P for c in range(4)}, {c: Rr for c in range(4)},
                           {c: S for c in range(4)}, *({c: None for c in range(4)},) * 5)
@@ -322,7 +323,7 @@ def _random_setup(rng: np.random.Generator, h: int, w: int):
     P = np.hstack([K, (K @ rng.normal(0, 0.3, 3))[:, None]])
     ang = rng.normal(0, 0.05, 3)
     perm = np.array([[0.0, -1, 0], [0, 0, -1], [1, 0, 0]])
-    return P, _rot(ang), _rot(-ang[::-1]) @ perm, rng.normal(0, 0.3, 3)
+    return P, rodrigues(ang), rodrigues(-ang[::-1]) @ perm, rng.normal(0, 0.3, 3)
 
 
 @given(seed=st.integers(0, 2**31 - 1), vel_depth=st.booleans(), n=st.integers(0, 400))
@@ -406,13 +407,6 @@ def test_depth_map_quirk_by_hand() -> None:
     np.testing.assert_array_equal(true_min, [[0, 0, 4], [9, 0, 0]])
     with pytest.raises(ValueError, match="duplicates"):
         F.velodyne_to_depth_map(pts, cal, v, duplicates="first")
-
-
-def _rot(w: np.ndarray) -> np.ndarray:
-    th = np.linalg.norm(w)
-    k = w / th
-    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx
 
 
 def test_depth_map_bad_input(data: SyntheticKitti) -> None:

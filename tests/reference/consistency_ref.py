@@ -13,21 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from tests.reference.common import bilinear, masked_mean, rodrigues
+
 MIN_DEPTH = 1e-3  # the warp's z_s > eps
 BOUNDS_SLACK = 1e-3  # the warp's in-bounds slack (px)
 
 
 # ----------------------------------------------------------------------------- poses and scene
-def rodrigues(w: np.ndarray) -> np.ndarray:
-    """Rotation matrix of the axis-angle vector ``w`` (3,)."""
-    th = float(np.linalg.norm(w))
-    if th < 1e-12:
-        return np.eye(3)
-    k = w / th
-    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx
-
-
 def pose(rotvec, t) -> np.ndarray:
     """4x4 ``[[R, t], [0, 1]]``."""
     T = np.eye(4)
@@ -99,16 +91,7 @@ def scene_matches(T_tw, T_sw, K, H, W, N, rng, margin=3.0):
 def bilinear_zeros(img: np.ndarray, x: float, y: float) -> np.ndarray:
     """Sample (C, H, W) at (x, y), centres at integers, out-of-image taps read 0 (grid_sample
     ``padding_mode="zeros"``, ``align_corners=True``)."""
-    C, H, W = img.shape
-    x0, y0 = int(np.floor(x)), int(np.floor(y))
-    ax, ay = x - x0, y - y0
-    out = np.zeros(C)
-    for dy, wy in ((0, 1 - ay), (1, ay)):
-        for dx, wx in ((0, 1 - ax), (1, ax)):
-            xi, yi = x0 + dx, y0 + dy
-            if 0 <= xi < W and 0 <= yi < H:
-                out += wx * wy * img[:, yi, xi]
-    return out
+    return bilinear(img, x, y, "zeros")
 
 
 def warp_ref(source: np.ndarray, depth_t: np.ndarray, T_st: np.ndarray, K_t, K_s):
@@ -170,9 +153,7 @@ def scale_ratio_ref(depth_t: np.ndarray, depth_w: np.ndarray, mask: np.ndarray) 
     return np.array(out)
 
 
-def masked_mean_ref(x: np.ndarray, mask: np.ndarray) -> float:
-    m = mask.astype(float)
-    return float((x * m).sum() / m.sum()) if m.sum() > 0 else 0.0
+masked_mean_ref = masked_mean
 
 
 def depth_consistency_ref(depth_t, depth_w, mask, variant="mean_aligned", zs=None, scale=None):

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from tests.reference.common import bilinear, masked_mean
+
 
 def essential_ref(T: np.ndarray) -> np.ndarray:
     """E = [t]x R for one (4, 4) pose, entry by entry."""
@@ -59,18 +61,7 @@ def symmetric_distance_ref(
 
 def bilinear_ref(img: np.ndarray, x: float, y: float) -> float:
     """Bilinear sample of a (H, W) map at pixel (x, y); centres at integers, border clamped."""
-    H, W = img.shape
-    x = min(max(x, 0.0), W - 1.0)
-    y = min(max(y, 0.0), H - 1.0)
-    x0, y0 = int(np.floor(x)), int(np.floor(y))
-    x1, y1 = min(x0 + 1, W - 1), min(y0 + 1, H - 1)
-    ax, ay = x - x0, y - y0
-    return float(
-        (1 - ax) * (1 - ay) * img[y0, x0]
-        + ax * (1 - ay) * img[y0, x1]
-        + (1 - ax) * ay * img[y1, x0]
-        + ax * ay * img[y1, x1]
-    )
+    return float(bilinear(img[None], x, y, "border")[0])
 
 
 def reprojection_ref(
@@ -103,6 +94,4 @@ def reprojection_ref(
     return r, keep
 
 
-def masked_mean_ref(x: np.ndarray, keep: np.ndarray) -> float:
-    n = keep.sum()
-    return float((x * keep).sum() / n) if n else 0.0
+masked_mean_ref = masked_mean

@@ -8,6 +8,8 @@ import math
 
 import numpy as np
 
+from tests.reference.common import rodrigues
+
 # ----------------------------------------------------------------------------- depth (§5.1–5.2)
 
 
@@ -159,15 +161,8 @@ def so3_log_ref(R: np.ndarray) -> np.ndarray:
     return v / s * angle
 
 
-def so3_exp_ref(w: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula, textbook form."""
-    w = np.asarray(w, dtype=np.float64)
-    th = float(np.linalg.norm(w))
-    if th < 1e-12:
-        return np.eye(3)
-    k = w / th
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
+#: Rodrigues' formula, textbook form (:func:`common.rodrigues`).
+so3_exp_ref = rodrigues
 
 
 def random_rotation_ref(rng: np.random.Generator) -> np.ndarray:

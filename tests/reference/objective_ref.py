@@ -14,6 +14,7 @@ from tests.reference import consistency_ref as cr
 from tests.reference import epipolar_ref as er
 from tests.reference import masks_ref as mr
 from tests.reference import photometric_ref as pr
+from tests.reference.common import masked_mean
 
 WEIGHTS = {
     "pixel": 0.15,
@@ -24,11 +25,6 @@ WEIGHTS = {
     "depth": 0.1,
     "multiview": 0.1,
 }
-
-
-def _masked(x: np.ndarray, m: np.ndarray) -> float:
-    m = m.astype(float)
-    return float((x * m).sum() / m.sum()) if m.sum() > 0 else 0.0
 
 
 def _min_reprojection(per_pair, target: np.ndarray, use_mask: bool) -> tuple[float, float]:
@@ -44,7 +40,7 @@ def _min_reprojection(per_pair, target: np.ndarray, use_mask: bool) -> tuple[flo
         err[idx], l1[idx], ds[idx] = best
         valid[idx] = True
     mask = mr.composite_mask_ref(err, target, valid) if use_mask else valid
-    return _masked(l1, mask), _masked(ds, mask)
+    return masked_mean(l1, mask), masked_mean(ds, mask)
 
 
 def objective_ref(
@@ -93,8 +89,8 @@ def objective_ref(
         if use_mask:
             error = 0.15 * l1 + 0.85 * ds
             mask = mr.composite_mask_ref(error, target, valid_px)
-        out["pixel"] += _masked(l1, mask) / 2
-        out["ssim"] += _masked(ds, mask) / 2
+        out["pixel"] += masked_mean(l1, mask) / 2
+        out["ssim"] += masked_mean(ds, mask) / 2
         per_pair.append((l1, ds, valid_px))
         ratio = cr.scale_ratio_ref(d_t, wd, valid_px)
         ratios.append(ratio)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from tests.reference.common import hat, rodrigues
+
 
 def _batched(fn, x: np.ndarray, event_in: int, event_out: tuple[int, ...]) -> np.ndarray:
     x = np.asarray(x, dtype=np.float64)
@@ -20,19 +22,16 @@ def _batched(fn, x: np.ndarray, event_in: int, event_out: tuple[int, ...]) -> np
     return out.reshape(batch + event_out)
 
 
-def hat1(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+hat1 = hat
 
 
 def _so3_exp1(w: np.ndarray) -> np.ndarray:
     theta = float(np.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2))
-    K = hat1(w)
     if theta < 1e-6:
         # I + K + K^2/2 (the next terms are O(theta^3) ~ 1e-18).
+        K = hat(w)
         return np.eye(3) + K + 0.5 * K @ K
-    n = w / theta
-    N = hat1(n)
-    return np.cos(theta) * np.eye(3) + np.sin(theta) * N + (1 - np.cos(theta)) * np.outer(n, n)
+    return rodrigues(w)
 
 
 def so3_exp_ref(w: np.ndarray) -> np.ndarray:

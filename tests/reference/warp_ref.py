@@ -8,9 +8,9 @@ enough.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
+
+from tests.reference.common import bilinear
 
 BEHIND = -1.0e4  # the documented pixel coordinate of points with z <= eps
 
@@ -77,24 +77,8 @@ def scale_intrinsics_ref(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
     return out
 
 
-def bilinear_ref(image: np.ndarray, x: float, y: float, padding: str = "zeros") -> np.ndarray:
-    """Sample a (C, H, W) image at pixel (x, y): four neighbours, out-of-image ones count as 0.
-
-    ``"border"`` first clamps (x, y) into [0, W-1] x [0, H-1] (what grid_sample does).
-    """
-    C, H, W = image.shape
-    if padding == "border":
-        x = min(max(x, 0.0), W - 1.0)
-        y = min(max(y, 0.0), H - 1.0)
-    x0, y0 = math.floor(x), math.floor(y)
-    wx, wy = x - x0, y - y0
-    value = np.zeros(C)
-    for dy, wgt_y in ((0, 1.0 - wy), (1, wy)):
-        for dx, wgt_x in ((0, 1.0 - wx), (1, wx)):
-            r, c = y0 + dy, x0 + dx
-            if 0 <= r < H and 0 <= c < W:
-                value += wgt_y * wgt_x * image[:, r, c]
-    return value
+#: Sample a (C, H, W) image at pixel (x, y), zero or border padding (:func:`common.bilinear`).
+bilinear_ref = bilinear
 
 
 def sample_ref(tensor: np.ndarray, pixels: np.ndarray, padding: str = "zeros") -> np.ndarray:
