@@ -1,4 +1,5 @@
-"""A torch Dataset of prepared 3-frame snippets (the dump written by :mod:`examples.kitti.prepare`).
+"""A torch Dataset of prepared 3-frame snippets (the dump written by :mod:`examples.kitti.prepare`,
+its layout :mod:`examples.kitti.dump`), and :func:`read_rgb`, the one image reader of the example.
 
 Each item is a dict::
 
@@ -42,13 +43,23 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from examples.kitti.formats import check_camera_matrix, drive_name, read_dump_poses
+from examples.kitti.dump import Dump, drive_name, read_snippets
+from examples.kitti.formats import check_camera_matrix
 from geomloss.pinhole import pixel_grid
 from geomloss.warp import sample
 
-__all__ = ["SnippetDataset", "flip_snippet", "read_rgb"]
+__all__ = ["SnippetDataset", "flip_snippet", "read_rgb", "read_bgr"]
 
 _MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])
+
+
+def read_bgr(path: str | os.PathLike) -> np.ndarray:
+    """``cv2.imread(path)``: ``(H, W, 3)`` uint8 BGR; a missing or unreadable file is a
+    ``FileNotFoundError`` naming it (OpenCV itself returns None)."""
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise FileNotFoundError(f"image {path} is missing or unreadable")
+    return img
 
 
 def read_rgb(path: str | os.PathLike, height: int, width: int) -> torch.Tensor:
@@ -76,9 +87,7 @@ def read_rgb(path: str | os.PathLike, height: int, width: int) -> torch.Tensor:
         >>> img.shape, img[:, 0, 0].tolist()
         (torch.Size([3, 4, 6]), [1.0, 0.0, 0.0])
     """
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise FileNotFoundError(f"image {path} is missing or unreadable")
+    img = read_bgr(path)
     if img.shape[:2] != (height, width):
         img = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
     img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
@@ -187,30 +196,12 @@ class SnippetDataset(Dataset):
         seed: int = 0,
     ) -> None:
         self.root = Path(root)
-        index = self.root / "snippets.txt"
-        if not index.is_file():
-            raise FileNotFoundError(f"root: {index} does not exist (run examples.kitti.prepare)")
+        self.dump = Dump(root)
         excluded = {d.removesuffix("_sync") for d in drives_excluded}
-        self.snippets: list[tuple[str, tuple[str, str, str]]] = []
-        for i, ln in enumerate(index.read_text().splitlines(), 1):
-            parts = ln.split()
-            if not parts:
-                continue
-            if len(parts) != 4:
-                raise ValueError(
-                    f"{index}:{i}: expected '<seq> <prev> <target> <next>', got {ln!r}"
-                )
-            seq = parts[0]
-            frames = (parts[1], parts[2], parts[3])
-            if all(f.isdigit() for f in frames) and not (
-                    int(frames[0]) + 1 == int(frames[1]) == int(frames[2]) - 1):
-                # A snippet bridging a missing frame: its motion is twice the others'.
-                raise ValueError(f"{index}:{i}: frames {' '.join(frames)} are not consecutive "
-                                 "(a frame is missing inside the snippet; re-run "
-                                 "examples.kitti.prepare)")
-            if seq in excluded or drive_name(seq) in excluded:
-                continue
-            self.snippets.append((seq, frames))
+        self.snippets: list[tuple[str, tuple[str, str, str]]] = [
+            (seq, frames) for seq, frames in read_snippets(self.dump.snippets)
+            if seq not in excluded and drive_name(seq) not in excluded
+        ]
         self.augment, self.flip, self.color = augment, flip, color
         if flip_about not in ("image_centre", "principal_point"):
             raise ValueError("flip_about: expected 'image_centre' or 'principal_point', "
@@ -234,7 +225,7 @@ class SnippetDataset(Dataset):
     def _intrinsics(self, seq: str, size: tuple[int, int]) -> np.ndarray:
         """``cam.txt`` of ``seq``, checked against the frames' ``size`` (W, H) once."""
         if seq not in self._K:
-            path = self.root / seq / "cam.txt"
+            path = self.dump.cam(seq)
             K = np.loadtxt(path, ndmin=2)
             if K.shape != (3, 3):
                 raise ValueError(f"{path}: expected a 3x3 matrix, got shape {K.shape}")
@@ -248,21 +239,15 @@ class SnippetDataset(Dataset):
 
     def _pose_table(self, seq: str) -> dict[str, np.ndarray] | None:
         if seq not in self._poses:
-            path = self.root / seq / "poses.txt"
-            self._poses[seq] = read_dump_poses(path) if path.is_file() else None
+            self._poses[seq] = self.dump.poses(seq)
         return self._poses[seq]
 
     def _load(self, index: int) -> dict:
         seq, frames = self.snippets[index]
-        d = self.root / seq
-        imgs = []
-        for f in frames:
-            img = cv2.imread(str(d / f"{f}.png"), cv2.IMREAD_COLOR)
-            if img is None:
-                raise FileNotFoundError(f"frame {d / f'{f}.png'} is missing or unreadable")
-            imgs.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+        imgs = [cv2.cvtColor(read_bgr(self.dump.image(seq, f)), cv2.COLOR_BGR2RGB) for f in frames]
+        # One (3, H, W, 3) array, permuted: the layout (strides) the colour jitter has always seen.
         images = torch.from_numpy(np.stack(imgs)).permute(0, 3, 1, 2).float().div_(255.0)
-        path = d / "matches" / f"{frames[1]}.npz"
+        path = self.dump.matches(seq, frames[1])
         with np.load(path) as z:
             matches = torch.from_numpy(z["matches"].astype(np.float32))
             valid = torch.from_numpy(z["valid"].astype(bool))
@@ -292,7 +277,7 @@ class SnippetDataset(Dataset):
         if poses is not None and all(f in poses for f in frames):
             T = np.stack([poses[f] for f in frames]).astype(np.float32)
             item["poses"] = torch.from_numpy(T)
-        gt = d / "gt" / f"{frames[1]}.npz"
+        gt = self.dump.gt(seq, frames[1])
         if gt.is_file():
             with np.load(gt) as g:
                 item["depth_gt"] = torch.from_numpy(g["depth"].astype(np.float32))[None]

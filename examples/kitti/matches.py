@@ -25,10 +25,14 @@ Example:
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
+
+from examples.kitti.dump import Dump, read_snippets
 
 __all__ = [
     "MatchConfig",
@@ -40,7 +44,12 @@ __all__ = [
     "ransac_filter",
     "snippet_matches",
     "match_errors",
+    "STAGES",
+    "match_report",
 ]
+
+#: The matching stages a diagnostics dump stores (``<stage>_<pair>`` arrays in a match file).
+STAGES = ("ratio", "ransac", "confirmed", "selected")
 
 _METHODS = {
     "ransac": cv2.FM_RANSAC,
@@ -457,3 +466,94 @@ def match_errors(
     if moving is not None:
         out["moving"] = lookup(np.asarray(moving, bool))
     return out
+
+
+# ----------------------------------------------------------------------------- the match report
+
+
+def _judge_snippet(d: Dump, seq: str, frames: tuple[str, str, str], T_w: dict[str, np.ndarray],
+                   size: tuple[int, int], acc: dict[str, dict[str, list]]) -> None:
+    """Add one snippet's per-stage match errors (both pairs) to the accumulators ``acc``."""
+    K = np.loadtxt(d.cam(seq))
+    gt_file = d.gt(seq, frames[1])
+    depth = moving = None
+    if gt_file.is_file():
+        with np.load(gt_file) as g:
+            depth, moving = g["depth"], g["moving"]
+    with np.load(d.matches(seq, frames[1])) as z:
+        if "ratio_0" not in z:
+            raise ValueError(f"{d.seq(seq)}: prepared without --diagnostics, nothing to judge")
+        stages = {k: [z[f"{k}_{p}"] for p in (0, 1)] for k in STAGES}
+    for k, pair_rows in stages.items():
+        for p, src in enumerate((frames[0], frames[2])):
+            T_st = np.linalg.inv(T_w[src]) @ T_w[frames[1]]
+            e = match_errors(pair_rows[p], T_st, K, size, depth, moving)
+            a = acc[k]
+            a["n"].append(len(pair_rows[p]))
+            a["epi"].append(e["epipolar"])
+            if depth is not None:
+                a["rep"].append(e["reprojection"])
+                a["static"].append(e["has_depth"] & ~e["moving"])
+                a["moving"].append(e["moving"])
+
+
+def _stage_numbers(acc: dict[str, dict[str, list]], threshold: float) -> dict[str, Any]:
+    """The report's numbers per stage from the accumulated errors (stages without rows left out)."""
+    report: dict[str, Any] = {}
+    n_moving_ratio = None
+    for k in STAGES:
+        a = acc[k]
+        if not a["n"]:
+            continue
+        epi = np.concatenate(a["epi"])
+        r = {"per_pair_mean": float(np.mean(a["n"])), "per_pair_min": int(np.min(a["n"])),
+             "epipolar_median_px": float(np.median(epi)) if len(epi) else float("nan")}
+        if a["rep"]:
+            rep, static, mov = (np.concatenate(a[x]) for x in ("rep", "static", "moving"))
+            r["wrong_static_fraction"] = float(np.mean(rep[static] > threshold))
+            r["moving_fraction"] = float(np.mean(mov)) if len(mov) else 0.0
+            r["moving_count"] = int(mov.sum())
+            if n_moving_ratio is None:
+                # Survival is relative to the first stage's moving matches (the ratio test's).
+                n_moving_ratio = max(int(mov.sum()), 1)
+            r["moving_survival"] = float(mov.sum() / n_moving_ratio)
+        report[k] = r
+    return report
+
+
+def match_report(dump: str | os.PathLike, threshold: float = 2.0) -> dict[str, Any]:
+    """Judge the matches of a dump prepared with diagnostics against the GT stored in it.
+
+    Uses ``<seq>/poses.txt`` (true poses) and, where present, ``<seq>/gt/<target>.npz`` (GT
+    depth and moving-object mask of the target; the synthetic generator provides both, see
+    ``prepare --synthetic-gt``). For every stage (ratio test, RANSAC, three-view confirmation,
+    the stored selection): matches per pair (mean, min), the median symmetric epipolar distance
+    under the true relative pose (pixels, both sides summed), the fraction of wrong matches on
+    the static scene (true re-projection error above ``threshold`` pixels, over matches with GT
+    depth off moving objects), the share of matches on moving objects and their count, and the
+    survival of moving-object matches relative to the ratio-test stage. Snippets without poses
+    for their three frames are left out.
+
+    Args:
+        dump: the dump directory.
+        threshold: re-projection error (pixels) above which a match counts as wrong.
+
+    Returns:
+        ``{"snippets": n, stage: {...numbers...}, ...}``.
+    """
+    d = Dump(dump)
+    meta = d.read_meta()
+    size = (meta["height"], meta["width"])
+    acc: dict[str, dict[str, list]] = {k: {"n": [], "epi": [], "rep": [], "static": [],
+                                           "moving": []} for k in STAGES}
+    used = 0
+    poses: dict[str, dict[str, np.ndarray] | None] = {}
+    for seq, frames in read_snippets(d.snippets):
+        if seq not in poses:
+            poses[seq] = d.poses(seq)
+        T_w = poses[seq]
+        if T_w is None or not all(f in T_w for f in frames):
+            continue
+        _judge_snippet(d, seq, frames, T_w, size, acc)
+        used += 1
+    return {"snippets": used, **_stage_numbers(acc, threshold)}

@@ -7,25 +7,10 @@ Run once per data set::
 
 Every frame used by a snippet is resized once to the training resolution (default 128x416,
 ``cv2.INTER_AREA``); each 3-frame snippet (k-1, k, k+1; target = k) gets three-view-confirmed SIFT
-matches (:mod:`examples.kitti.matches`). The dump layout (also in docs/kitti_prepare.md)::
-
-    DUMP/
-      settings.json                  what the files were made with: size, match settings,
-                                     diagnostics, GT kind (written before any work)
-      meta.json                      resolution, match parameters, counts, timings of the last run
-      snippets.txt                   one snippet a line: "<seq> <prev> <target> <next>"
-      <seq>/                         raw: <date>_drive_XXXX_sync_02 (camera 02/03);
-                                     odometry: sequence_XX_2
-        cam.txt                      K (3x3, training resolution), three rows of three numbers
-        <frame>.png                  resized frame (original file stem: 10 digits raw, 6 odometry)
-        matches/<target>.npz         matches (2,N,4) float32, valid (2,N) bool, num_keypoints (3,),
-                                     stage_counts (2,4) int, flow (2,) float32
-        poses.txt                    (odometry with poses/XX.txt, or --synthetic-gt)
-                                     "<frame> <12 numbers>": camera-to-world, row-major 3x4
-        gt/<target>.npz              (--synthetic-gt, camera 02) depth (H0,W0) float32 camera-z,
-                                     0 = none; moving (H0,W0) bool; original resolution;
-                                     (--velodyne-gt) depth (H0,W0) float32 from the velodyne scan
-      report.json                    (--report) per-stage match statistics against the GT
+matches (:mod:`examples.kitti.matches`). The dump's layout is :mod:`examples.kitti.dump` (and
+docs/kitti_prepare.md); the ground truth a dump may hold (``--synthetic-gt``, ``--velodyne-gt``)
+is exported by :mod:`examples.kitti.dump`, the match report (``--report``) is
+:func:`examples.kitti.matches.match_report`.
 
 ``matches[0]`` pairs the target with the previous frame, ``matches[1]`` with the next frame, rows
 ``(x_t, y_t, x_s, y_s)`` in training-resolution pixels (centres at integers). A re-run skips every
@@ -51,7 +36,6 @@ import time
 import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 import cv2
@@ -59,9 +43,27 @@ import numpy as np
 
 from examples.kitti import formats as F
 from examples.kitti.cli import add_common_flags, add_deprecated, make_parser
+from examples.kitti.dump import (
+    SETTINGS_FILE,
+    Dump,
+    copy_synthetic_gt,
+    drive_name,
+    run_jobs,
+    write_json,
+    write_npz,
+    write_png,
+    write_text,
+    write_velodyne_gt,
+)
 from examples.kitti.errors import UserError, reported
-from examples.kitti.formats import drive_name
-from examples.kitti.matches import Features, MatchConfig, detect, match_errors, snippet_matches
+from examples.kitti.matches import (
+    STAGES,
+    Features,
+    MatchConfig,
+    detect,
+    match_report,
+    snippet_matches,
+)
 
 __all__ = [
     "EIGEN_TEST_DRIVES",
@@ -279,13 +281,6 @@ def _odometry_poses(root: Path, seq: str) -> np.ndarray | None:
 # ----------------------------------------------------------------------------- workers
 
 
-def _atomic_write_png(path: Path, image: np.ndarray) -> None:
-    tmp = path.with_name(path.stem + ".tmp.png")
-    if not cv2.imwrite(str(tmp), image):
-        raise OSError(f"could not write {tmp}")
-    os.replace(tmp, path)
-
-
 def _resize_job(job: tuple[str, str, int, int]) -> tuple[str, bool]:
     src, dst, h, w = job
     if os.path.exists(dst):
@@ -296,7 +291,7 @@ def _resize_job(job: tuple[str, str, int, int]) -> tuple[str, bool]:
     # INTER_AREA averages over each output pixel's footprint: no aliasing of the fine textures
     # SIFT would otherwise detect as spurious high-frequency keypoints.
     small = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
-    _atomic_write_png(Path(dst), small)
+    write_png(dst, small)
     return dst, True
 
 
@@ -323,18 +318,16 @@ def _cached_features(path: str, img: np.ndarray, config: MatchConfig) -> Feature
     return _FEATURES[key]
 
 
-STAGES = ("ratio", "ransac", "confirmed", "selected")
-
-
-def _match_job(job: tuple[str, tuple[str, str, str], dict, bool]) -> tuple[str, bool, list[int]]:
-    seq_dir, frames, cfg, keep_stages = job
-    out = Path(seq_dir) / "matches" / f"{frames[1]}.npz"
+def _match_job(job: tuple[str, str, tuple[str, str, str], dict, bool]) -> tuple[str, bool]:
+    root, seq, frames, cfg, keep_stages = job
+    d = Dump(root)
+    out = d.matches(seq, frames[1])
     if out.exists():
-        return str(out), False, []
+        return str(out), False
     config = MatchConfig(**cfg)
     imgs, feats = [], []
     for f in frames:
-        path = str(Path(seq_dir) / f"{f}.png")
+        path = str(d.image(seq, f))
         img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
         if img is None:
             raise FileNotFoundError(f"resized frame {path} is missing")
@@ -346,38 +339,10 @@ def _match_job(job: tuple[str, tuple[str, str, str], dict, bool]) -> tuple[str, 
     if keep_stages:  # every stage's rows, for match_report (a few kB per snippet)
         extra = {f"{k}_{p}": st[k] for p, st in enumerate(res.stages) for k in STAGES}
     flow = np.array([_mean_flow(imgs[1], imgs[0]), _mean_flow(imgs[1], imgs[2])], np.float32)
-    tmp = out.with_name(out.stem + ".tmp.npz")
-    np.savez_compressed(tmp, matches=res.matches, valid=res.valid,
-                        num_keypoints=np.array(res.num_keypoints, np.int64),
-                        stage_counts=counts, flow=flow, **extra)
-    os.replace(tmp, out)
-    return str(out), True, counts[:, 3].tolist()
-
-
-def _worker_init() -> None:
-    # One OpenCV thread per process: the pool already uses every core.
-    cv2.setNumThreads(1)
-
-
-def _run(fn, jobs: list, workers: int, desc: str, quiet: bool) -> list:
-    """``fn`` over ``jobs`` with a progress bar, in ``workers`` processes (in-process if <= 1)."""
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(jobs), desc=desc, disable=quiet, file=sys.stderr, dynamic_ncols=True)
-    results = []
-    if workers <= 1 or len(jobs) <= 1:
-        _worker_init()
-        for j in jobs:
-            results.append(fn(j))
-            bar.update()
-    else:
-        # "spawn" is safe with threaded parents (torch, tqdm) and behaves alike on every platform.
-        with get_context("spawn").Pool(workers, initializer=_worker_init) as pool:
-            for r in pool.imap_unordered(fn, jobs, chunksize=max(1, len(jobs) // (8 * workers))):
-                results.append(r)
-                bar.update()
-    bar.close()
-    return results
+    write_npz(out, matches=res.matches, valid=res.valid,
+              num_keypoints=np.array(res.num_keypoints, np.int64),
+              stage_counts=counts, flow=flow, **extra)
+    return str(out), True
 
 
 # ----------------------------------------------------------------------------- driver
@@ -393,19 +358,16 @@ def _speed(s: Snippet, threshold: float) -> float:
 
 # ----------------------------------------------------------------------------- settings
 
-SETTINGS_FILE = "settings.json"
-
-
 def _recorded_settings(out: Path) -> dict | None:
     """What the dump was prepared with: ``settings.json`` (written before any work), or for a
     dump of an older version the ``height``/``width``/``match_config`` of its ``meta.json``."""
-    path = out / SETTINGS_FILE
+    path = Dump(out).settings
     if path.is_file():
         try:
             return json.loads(path.read_text())
         except ValueError as e:
             raise UserError(f"{path}: not a settings file ({e})") from None
-    meta = out / "meta.json"
+    meta = Dump(out).meta
     if meta.is_file():
         try:
             m = json.loads(meta.read_text())
@@ -417,8 +379,8 @@ def _recorded_settings(out: Path) -> dict | None:
 
 
 def _holds_data(out: Path) -> bool:
-    return out.is_dir() and any((d / "cam.txt").exists() or any(d.glob("*.png"))
-                                for d in out.iterdir() if d.is_dir())
+    d = Dump(out)
+    return any(d.cam(s.name).exists() or any(s.glob("*.png")) for s in d.sequences())
 
 
 def _describe(settings: dict, key: str, other: dict) -> str:
@@ -475,27 +437,27 @@ def check_settings(out: str | os.PathLike, settings: dict, rebuild: bool = False
         raise UserError(f"{out}: prepared with {was}; this run asks {now}, which invalidates its "
                         f"{' and '.join(sorted(invalid))}: use another --out, or --rebuild to "
                         "recompute them")
-    if invalid and out.is_dir():
-        for d in (d for d in out.iterdir() if d.is_dir()):
-            if "frames" in invalid:
-                for f in [*d.glob("*.png"), d / "cam.txt"]:
-                    f.unlink(missing_ok=True)
-            if "matches" in invalid:
-                shutil.rmtree(d / "matches", ignore_errors=True)
-            if "gt" in invalid:
-                shutil.rmtree(d / "gt", ignore_errors=True)
-                if old.get("gt") == "synthetic":   # its poses.txt came with the GT
-                    (d / "poses.txt").unlink(missing_ok=True)
+    if invalid:
+        _remove(Dump(out), invalid, old.get("gt") == "synthetic")
     record = dict(new)
     if record.get("gt") is None and "gt" not in invalid:
         record["gt"] = old.get("gt")   # GT files of an earlier run stay valid
     return record
 
 
-def _write_settings(out: Path, record: dict) -> None:
-    tmp = out / (SETTINGS_FILE + ".tmp")
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    os.replace(tmp, out / SETTINGS_FILE)
+def _remove(d: Dump, invalid: set[str], synthetic_gt: bool) -> None:
+    """Delete the files a settings change invalidates: ``frames`` (and ``cam.txt``),
+    ``matches``, ``gt`` (with ``synthetic_gt`` the ``poses.txt`` that came with it)."""
+    for seq in (s.name for s in d.sequences()):
+        if "frames" in invalid:
+            for f in [*d.seq(seq).glob("*.png"), d.cam(seq)]:
+                f.unlink(missing_ok=True)
+        if "matches" in invalid:
+            shutil.rmtree(d.matches_dir(seq), ignore_errors=True)
+        if "gt" in invalid:
+            shutil.rmtree(d.gt_dir(seq), ignore_errors=True)
+            if synthetic_gt:
+                d.poses_file(seq).unlink(missing_ok=True)
 
 
 def prepare(
@@ -550,70 +512,31 @@ def prepare(
     record = check_settings(out, {"size": [height, width], "match_config": cfg,
                                   "diagnostics": diagnostics, "gt": gt}, rebuild)
     out.mkdir(parents=True, exist_ok=True)
-    _write_settings(out, record)
+    write_json(Dump(out).settings, record)   # before any work: a killed run is still judged
     timings: dict[str, float] = {}
 
+    d = Dump(out)
     t0 = time.perf_counter()
-    seqs: dict[str, Snippet] = {}
-    frames: dict[tuple[str, str], str] = {}
-    for s in snippets:
-        seqs.setdefault(s.seq, s)
-        for stem, path in zip(s.frames, s.paths, strict=True):
-            frames[(s.seq, stem)] = path
-    for seq, s in seqs.items():
-        d = out / seq
-        (d / "matches").mkdir(parents=True, exist_ok=True)
-        cam_file = d / "cam.txt"
-        if not cam_file.exists():
-            first = cv2.imread(s.paths[1], cv2.IMREAD_UNCHANGED)
-            if first is None:
-                raise FileNotFoundError(f"image {s.paths[1]} is missing or unreadable")
-            h0, w0 = first.shape[:2]
-            K = scale_intrinsics_np(camera_matrix(s.calib, s.cam, (w0, h0)), width / w0,
-                                    height / h0)
-            np.savetxt(cam_file, K, fmt="%.8f")
-        if odometry_root is not None:
-            poses = _odometry_poses(Path(odometry_root), seq.split("_")[1])
-            if poses is not None and not (d / "poses.txt").exists():
-                F.write_dump_poses(d / "poses.txt", [f"{i:06d}" for i in range(len(poses))],
-                                   poses, precision=9)
+    _write_cameras(d, snippets, height, width, odometry_root)
     timings["list"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    jobs = [(p, str(out / seq / f"{stem}.png"), height, width) for (seq, stem), p in frames.items()]
+    frames = {(s.seq, stem): path for s in snippets
+              for stem, path in zip(s.frames, s.paths, strict=True)}
+    jobs = [(p, str(d.image(seq, stem)), height, width) for (seq, stem), p in frames.items()]
     # Existing outputs are skipped here already, so a complete re-run starts no process at all.
     todo = [j for j in jobs if not os.path.exists(j[1])]
-    res = _run(_resize_job, todo, workers, "resize", quiet)
-    resized = sum(r[1] for r in res)
+    resized = sum(r[1] for r in run_jobs(_resize_job, todo, workers, "resize", quiet))
     timings["resize"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    mjobs = [(str(out / s.seq), s.frames, cfg, diagnostics) for s in snippets]
-    todo = [j for j in mjobs if not (Path(j[0]) / "matches" / f"{j[1][1]}.npz").exists()]
-    res = _run(_match_job, todo, workers, "matches", quiet)
-    matched = sum(r[1] for r in res)
+    todo_m = [(str(out), s.seq, s.frames, cfg, diagnostics) for s in snippets
+              if not d.matches(s.seq, s.frames[1]).exists()]
+    matched = sum(r[1] for r in run_jobs(_match_job, todo_m, workers, "matches", quiet))
     timings["matches"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    kept, static, counts = [], 0, []
-    for s in snippets:
-        with np.load(out / s.seq / "matches" / f"{s.frames[1]}.npz") as z:
-            flow = z["flow"]
-            if z["valid"].shape[1] != config.max_matches:
-                raise ValueError(
-                    f"{out / s.seq}: stored matches have N={z['valid'].shape[1]}, expected "
-                    f"{config.max_matches}; use a new --out for a different --matches"
-                )
-            n_valid = z["valid"].sum(1)
-        if float(flow.min()) < static_threshold or _speed(s, static_speed) < static_speed:
-            static += 1
-            continue
-        kept.append(f"{s.seq} {' '.join(s.frames)}")
-        counts.append(n_valid)
-    kept.sort()
-    tmp = out / "snippets.txt.tmp"
-    tmp.write_text("".join(k + "\n" for k in kept))
-    os.replace(tmp, out / "snippets.txt")
+    kept, counts = _index(d, snippets, config.max_matches, static_threshold, static_speed)
     timings["index"] = time.perf_counter() - t0
 
     c = np.array(counts).reshape(-1, 2)
@@ -624,167 +547,65 @@ def prepare(
         "static_threshold": static_threshold,
         "static_speed": static_speed,
         "snippets": len(kept),
-        "static_removed": static,
+        "static_removed": len(snippets) - len(kept),
         "frames_resized": resized,
         "frames_skipped": len(jobs) - resized,
         "matches_computed": matched,
-        "matches_skipped": len(mjobs) - matched,
+        "matches_skipped": len(snippets) - matched,
         "matches_per_pair_mean": c.mean(0).tolist() if len(c) else [0.0, 0.0],
         "matches_per_pair_min": c.min(0).tolist() if len(c) else [0, 0],
         "timings_s": timings,
     }
-    (out / "meta.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_json(d.meta, summary)
     return summary
 
 
-def match_report(dump: str | os.PathLike, threshold: float = 2.0) -> dict:
-    """Judge the matches of a dump prepared with diagnostics against the GT stored in it.
-
-    Uses ``<seq>/poses.txt`` (true poses) and, where present, ``<seq>/gt/<target>.npz`` (GT
-    depth and moving-object mask of the target; the synthetic generator provides both, see
-    ``--synthetic-gt``). For every stage (ratio test, RANSAC, three-view confirmation, the
-    stored selection): matches per pair (mean, min), the median symmetric epipolar distance under
-    the true relative pose (pixels, both sides summed), the fraction of wrong matches on the
-    static scene (true re-projection error above ``threshold`` pixels, over matches with GT depth
-    off moving objects), the share of matches on moving objects and their count, and the
-    survival of moving-object matches relative to the ratio-test stage.
-
-    Args:
-        dump: the dump directory.
-        threshold: re-projection error (pixels) above which a match counts as wrong.
-
-    Returns:
-        ``{"snippets": n, stage: {...numbers...}, ...}``.
-    """
-    dump = Path(dump)
-    meta = json.loads((dump / "meta.json").read_text())
-    size = (meta["height"], meta["width"])
-    acc: dict[str, dict[str, list]] = {k: {"n": [], "epi": [], "rep": [], "static": [],
-                                           "moving": []} for k in STAGES}
-    lines = [ln.split() for ln in (dump / "snippets.txt").read_text().splitlines() if ln]
-    used = 0
-    poses_cache: dict[str, dict[str, np.ndarray] | None] = {}
-    for seq, *frames in lines:
-        if seq not in poses_cache:
-            pf = dump / seq / "poses.txt"
-            poses_cache[seq] = F.read_dump_poses(pf) if pf.is_file() else None
-        T_w = poses_cache[seq]
-        if T_w is None or not all(f in T_w for f in frames):
-            continue
-        K = np.loadtxt(dump / seq / "cam.txt")
-        gt_file = dump / seq / "gt" / f"{frames[1]}.npz"
-        depth = moving = None
-        if gt_file.is_file():
-            with np.load(gt_file) as g:
-                depth, moving = g["depth"], g["moving"]
-        with np.load(dump / seq / "matches" / f"{frames[1]}.npz") as z:
-            if "ratio_0" not in z:
-                raise ValueError(f"{dump / seq}: prepared without --diagnostics, nothing to judge")
-            stages = {k: [z[f"{k}_{p}"] for p in (0, 1)] for k in STAGES}
-        used += 1
-        for k, pair_rows in stages.items():
-            for p, src in enumerate((frames[0], frames[2])):
-                T_st = np.linalg.inv(T_w[src]) @ T_w[frames[1]]
-                e = match_errors(pair_rows[p], T_st, K, size, depth, moving)
-                a = acc[k]
-                a["n"].append(len(pair_rows[p]))
-                a["epi"].append(e["epipolar"])
-                if depth is not None:
-                    a["rep"].append(e["reprojection"])
-                    a["static"].append(e["has_depth"] & ~e["moving"])
-                    a["moving"].append(e["moving"])
-    report: dict = {"snippets": used}
-    n_moving_ratio = None
-    for k in STAGES:
-        a = acc[k]
-        if not a["n"]:
-            continue
-        epi = np.concatenate(a["epi"])
-        r = {"per_pair_mean": float(np.mean(a["n"])), "per_pair_min": int(np.min(a["n"])),
-             "epipolar_median_px": float(np.median(epi)) if len(epi) else float("nan")}
-        if a["rep"]:
-            rep, static, mov = (np.concatenate(a[x]) for x in ("rep", "static", "moving"))
-            r["wrong_static_fraction"] = float(np.mean(rep[static] > threshold))
-            r["moving_fraction"] = float(np.mean(mov)) if len(mov) else 0.0
-            r["moving_count"] = int(mov.sum())
-            if n_moving_ratio is None:
-                n_moving_ratio = max(int(mov.sum()), 1)
-            r["moving_survival"] = float(mov.sum() / n_moving_ratio)
-        report[k] = r
-    return report
-
-
-def _velodyne_job(job: tuple[str, str, str, str, str, str]) -> bool:
-    raw_root, folder, frame, cam, dst, duplicates = job
-    if os.path.exists(dst):
-        return False
-    depth = F.velodyne_depth_map(raw_root, folder, frame, cam,
-                                 duplicates=duplicates).astype(np.float32)
-    tmp = dst[: -len(".npz")] + ".tmp.npz"
-    np.savez_compressed(tmp, depth=depth)
-    os.replace(tmp, dst)
-    return True
-
-
-def write_velodyne_gt(dump: str | os.PathLike, raw_root: str | os.PathLike,
-                      snippets: Sequence[Snippet], workers: int = 1, quiet: bool = False,
-                      duplicates: str = "monodepth2") -> int:
-    """Write ``<seq>/gt/<target>.npz`` (``depth`` (H0, W0) float32, 0 = no point) for raw targets.
-
-    The depth is :func:`examples.kitti.formats.velodyne_depth_map` (velodyne-x depth; pixels hit
-    by several points by ``duplicates``: monodepth2's rule bit for bit, or ``"min"``; docs: KITTI
-    data) at the original resolution, for evaluation dumps (e.g. the Eigen test split). Existing
-    files are kept. Returns the number of files written.
-    """
-    jobs = []
+def _write_cameras(d: Dump, snippets: Sequence[Snippet], height: int, width: int,
+                   odometry_root: str | os.PathLike | None) -> None:
+    """Each sequence's folders, ``cam.txt`` (K at the training resolution) and, for odometry,
+    ``poses.txt`` (a copy of ``poses/XX.txt``); existing files are kept."""
+    seqs: dict[str, Snippet] = {}
     for s in snippets:
-        dst = Path(dump) / s.seq / "gt" / f"{s.frames[1]}.npz"
-        if dst.exists():
-            continue
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        folder = str(Path(s.paths[1]).parents[2].relative_to(raw_root))  # <date>/<drive>
-        jobs.append((str(raw_root), folder, s.frames[1], s.cam, str(dst), duplicates))
-    return sum(_run(_velodyne_job, jobs, workers, "velodyne gt", quiet))
+        seqs.setdefault(s.seq, s)
+    for seq, s in seqs.items():
+        d.matches_dir(seq).mkdir(parents=True, exist_ok=True)
+        cam_file = d.cam(seq)
+        if not cam_file.exists():
+            first = cv2.imread(s.paths[1], cv2.IMREAD_UNCHANGED)
+            if first is None:
+                raise FileNotFoundError(f"image {s.paths[1]} is missing or unreadable")
+            h0, w0 = first.shape[:2]
+            K = scale_intrinsics_np(camera_matrix(s.calib, s.cam, (w0, h0)), width / w0,
+                                    height / h0)
+            np.savetxt(cam_file, K, fmt="%.8f")
+        if odometry_root is not None:
+            poses = _odometry_poses(Path(odometry_root), seq.split("_")[1])
+            if poses is not None and not d.poses_file(seq).exists():
+                F.write_dump_poses(d.poses_file(seq), [f"{i:06d}" for i in range(len(poses))],
+                                   poses, precision=9)
 
 
-def copy_synthetic_gt(dump: str | os.PathLike, gt_dir: str | os.PathLike,
-                      snippets: Sequence[Snippet]) -> int:
-    """Copy the synthetic generator's truth for ``snippets`` into the dump; returns files written.
-
-    ``<seq>/poses.txt`` from ``gt/<drive>/trajectory.npz`` (``T_w_cam2`` / ``T_w_cam3``,
-    camera-to-world of the rectified colour camera) and, for camera 02 targets,
-    ``<seq>/gt/<target>.npz`` with ``depth`` (H0, W0) float32 camera-z (0 = sky) and ``moving``
-    (H0, W0) bool at the original resolution. Existing files are kept.
-    """
-    dump, gt_dir = Path(dump), Path(gt_dir)
-    written = 0
-    for seq in sorted({s.seq for s in snippets}):
-        drive, cam = seq[:-3], int(seq[-2:])
-        traj = gt_dir / drive / "trajectory.npz"
-        if not traj.is_file():
-            raise FileNotFoundError(f"synthetic trajectory {traj} does not exist")
-        pf = dump / seq / "poses.txt"
-        if not pf.exists():
-            with np.load(traj) as z:
-                T_w = z[f"T_w_cam{cam}"]
-            pf.parent.mkdir(parents=True, exist_ok=True)
-            F.write_dump_poses(pf, [f"{i:010d}" for i in range(len(T_w))], T_w, precision=12)
-            written += 1
+def _index(d: Dump, snippets: Sequence[Snippet], max_matches: int, static_threshold: float,
+           static_speed: float) -> tuple[list[str], list[np.ndarray]]:
+    """Write ``snippets.txt``: the snippets that are not static, sorted; returns their lines
+    and their valid-match counts ``(2,)`` per pair."""
+    kept, counts = [], []
     for s in snippets:
-        if s.seq[-2:] != "02":
+        with np.load(d.matches(s.seq, s.frames[1])) as z:
+            flow = z["flow"]
+            if z["valid"].shape[1] != max_matches:
+                raise ValueError(
+                    f"{d.seq(s.seq)}: stored matches have N={z['valid'].shape[1]}, expected "
+                    f"{max_matches}; use a new --out for a different --matches"
+                )
+            n_valid = z["valid"].sum(1)
+        if float(flow.min()) < static_threshold or _speed(s, static_speed) < static_speed:
             continue
-        dst = dump / s.seq / "gt" / f"{s.frames[1]}.npz"
-        src = gt_dir / s.seq[:-3] / f"{s.frames[1]}.npz"
-        if dst.exists() or not src.is_file():
-            continue
-        dst.parent.mkdir(exist_ok=True)
-        with np.load(src) as g:
-            depth, moving = g["depth"].astype(np.float32), g["moving"].astype(bool)
-        tmp = dst.with_name(dst.stem + ".tmp.npz")
-        np.savez_compressed(tmp, depth=depth, moving=moving)
-        os.replace(tmp, dst)
-        written += 1
-    return written
+        kept.append(f"{s.seq} {' '.join(s.frames)}")
+        counts.append(n_valid)
+    kept.sort()
+    write_text(d.snippets, "".join(k + "\n" for k in kept))
+    return kept, counts
 
 
 def main(argv: Sequence[str] | None = None) -> dict:
@@ -917,8 +738,8 @@ def _main(argv: Sequence[str]) -> dict:
         for k in STAGES:
             if k in report:
                 print(f"  {k:9s} " + " ".join(f"{n}={v:.4g}" for n, v in report[k].items()))
-        (Path(a.out) / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    (Path(a.out) / "meta.json").write_text(json.dumps(summary, indent=2) + "\n")
+        write_json(Dump(a.out).report, report)
+    write_json(Dump(a.out).meta, summary)
     return summary
 
 
