@@ -52,16 +52,9 @@ __all__ = ["read_split", "predict_depths", "evaluate", "depth_grid", "format_tab
 CAPS: dict[str, float | None] = {"cap 80 m": 80.0, "cap 50 m": 50.0, "no cap": None}
 
 
-def read_split(path: str | os.PathLike) -> list[tuple[str, str, str]]:
-    """Eigen-format split lines -> ``(date/drive, 10-digit frame, camera "02"|"03")``.
-
-    Read by :func:`examples.kitti.formats.read_split`: a malformed line is a ``ValueError``
-    naming the file and the line.
-    """
-    return [
-        (e.folder, f"{e.frame:010d}", {"l": "02", "r": "03"}[e.side])
-        for e in formats.read_split(path)
-    ]
+#: Eigen-format split lines -> ``(date/drive, 10-digit frame, camera "02"|"03")``: the name this
+#: module has always exported for :func:`examples.kitti.formats.split_frames`.
+read_split = formats.split_frames
 
 
 def default_gt_dir(raw: str | os.PathLike) -> Path | None:

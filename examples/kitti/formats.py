@@ -13,6 +13,7 @@ Layouts (docs: KITTI data)::
     <odo>/poses/XX.txt                     read_odometry_poses    -> (N, 4, 4) float64
     <dump>/<seq>/poses.txt ("<frame> <12>") read_dump_poses       -> {frame: (4, 4) float64}
     split files ("<date>/<drive> <frame> <l|r>")  read_split -> list[SplitEntry]
+                                                  split_frames -> [(folder, frame, camera)]
 
 Ground truth depth for the Eigen protocol (docs: Evaluation) is :func:`velodyne_to_depth_map`
 / :func:`generate_depth_map` / :func:`velodyne_depth_map` (by drive and frame name): by default
@@ -605,6 +606,20 @@ def read_split(path: PathLike) -> list[SplitEntry]:
             raise _err(path, i, f"side must be 'l' or 'r', got {side!r}")
         out.append(SplitEntry(folder, frame, side))
     return out
+
+
+def split_frames(path: PathLike) -> list[tuple[str, str, str]]:
+    """A split's frames as the evaluations name them: ``(date/drive, 10-digit frame, camera)``
+    with camera ``"02"`` (side ``l``) or ``"03"`` (``r``); read by :func:`read_split`.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> p = pathlib.Path(tempfile.mkdtemp()) / "test_files.txt"
+        >>> _ = p.write_text("2011_09_26/2011_09_26_drive_0002_sync 69 r\\n")
+        >>> split_frames(p)
+        [('2011_09_26/2011_09_26_drive_0002_sync', '0000000069', '03')]
+    """
+    return [(e.folder, f"{e.frame:010d}", f"{e.camera:02d}") for e in read_split(path)]
 
 
 def write_split(path: PathLike, entries: Iterable[SplitEntry], pad: bool = True) -> None:

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from examples.kitti.pose_metrics import evaluate_sequence
 from geomloss.metrics.depth import evaluate_depth
 
 __all__ = ["straight_ahead", "constant_depth_errors", "straight_ahead_errors"]
@@ -53,7 +54,5 @@ def straight_ahead_errors(T_w: np.ndarray) -> dict[str, Any]:
     Args:
         T_w: ``(F, 4, 4)`` ground-truth camera-to-world poses of the sequence.
     """
-    from examples.kitti.evaluate_pose import evaluate_sequence
-
     T_12, T_32 = straight_ahead(len(T_w) - 2)
     return evaluate_sequence(T_12, T_32, T_w, ape=False)
