@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from examples.kitti.errors import UserError
-from examples.kitti.models import SfMModel, build_model
+from examples.kitti.models import SfMModel, model_from_settings
 
 __all__ = [
     "CheckpointError",
@@ -99,20 +99,8 @@ def load(path: str | os.PathLike, device: str | torch.device = "cpu") -> dict[st
 
 def model_from_checkpoint(ckpt: dict[str, Any], path: str | os.PathLike = "checkpoint") -> SfMModel:
     """The model a checkpoint describes (its ``args``), with the checkpoint's weights."""
-    a = ckpt["args"]
     try:
-        model = build_model(
-            a["resnet"],
-            False,
-            ckpt["num_scales"],
-            a["pose_channels"],
-            a["rotation"],
-            a["min_depth"],
-            a["max_depth"],
-            a.get("depth_output", "sigmoid"),
-            a.get("pose_scale", 0.01),
-            a.get("depth_downsample", 1),
-        )
+        model = model_from_settings(ckpt["args"], ckpt["num_scales"])
     except (KeyError, TypeError, ValueError) as e:
         raise CheckpointError(f"{path}: settings do not describe a model ({e!r})") from e
     load_weights(model, ckpt["model"], path)

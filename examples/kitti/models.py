@@ -18,6 +18,8 @@ ImageNet weights are used only when they already sit in the local torch hub cach
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -30,6 +32,7 @@ __all__ = [
     "PoseNet",
     "SfMModel",
     "build_model",
+    "model_from_settings",
     "cached_imagenet_weights",
     "disp_to_depth",
 ]
@@ -327,4 +330,27 @@ def build_model(
         DepthNet(num_layers, pretrained, num_scales, min_depth, max_depth, depth_output,
                  depth_downsample),
         PoseNet(channels[pose_channels], rotation, pose_scale),
+    )
+
+
+def model_from_settings(
+    settings: Mapping[str, Any], num_scales: int, pretrained: bool = False
+) -> SfMModel:
+    """:func:`build_model` of a run's settings (``vars(args)`` of the trainer, or a checkpoint's
+    ``args``): the trainer and the checkpoint reader build the same model from one mapping.
+
+    The flags added after the first checkpoints (``depth_output``, ``pose_scale``,
+    ``depth_downsample``) take their defaults when absent; a missing older one is a ``KeyError``.
+    """
+    return build_model(
+        settings["resnet"],
+        pretrained,
+        num_scales,
+        settings["pose_channels"],
+        settings["rotation"],
+        settings["min_depth"],
+        settings["max_depth"],
+        settings.get("depth_output", "sigmoid"),
+        settings.get("pose_scale", 0.01),
+        settings.get("depth_downsample", 1),
     )

@@ -71,13 +71,15 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from examples.kitti import checkpoint
+from examples.kitti.dump import write_json
 from examples.kitti.errors import USER_ERRORS, UserError, report
-from examples.kitti.models import build_model
+from examples.kitti.models import model_from_settings
 from geomloss.objective import ABLATIONS, ObjectiveConfig, snippet_losses
 
 __all__ = [
     "parse_args",
     "train",
+    "Trainer",
     "main",
     "stage_config",
     "learning_rate",
@@ -109,77 +111,109 @@ def _flag(name: str) -> str:
 
 
 def _parser() -> argparse.ArgumentParser:
+    """The trainer's command line, one argument group per concern (data, schedule, model,
+    objective, run, resume, augmentation, output); ``vars(args)`` keeps the flags' order."""
     p = argparse.ArgumentParser(
         prog="python -m examples.kitti.train",
         description="Train depth + pose networks with a geomloss objective configuration.",
     )
-    p.add_argument("--data", required=True, help="directory written by examples.kitti.prepare")
-    p.add_argument("--config", default="mask", choices=sorted(ABLATIONS), help="ablation row")
-    p.add_argument("--out", default="runs/train", help="output directory (rank 0 writes here)")
-    p.add_argument("--steps", type=int, default=200_000, help="total optimisation steps")
-    p.add_argument("--pretrain-steps", type=int, default=0, help="first steps without matches")
-    p.add_argument(
+    _data_flags(p.add_argument_group("data"))
+    _schedule_flags(p.add_argument_group("schedule and optimiser"))
+    _model_flags(p.add_argument_group("networks"))
+    _objective_flags(p.add_argument_group("objective (default: the --config row's)"))
+    _process_flags(p.add_argument_group("process and logging"))
+    _resume_flags(p.add_argument_group("resume and stopping"))
+    _augment_flags(p.add_argument_group("step and augmentation"))
+    g = p.add_argument_group("output")
+    g.add_argument("--no-progress", action="store_true", help="no tqdm progress bar")
+    g.add_argument("--no-tensorboard", action="store_true")
+    g.add_argument("--debug", action="store_true", help="show the traceback of a user error")
+    return p
+
+
+def _data_flags(g: argparse._ArgumentGroup) -> None:
+    g.add_argument("--data", required=True, help="directory written by examples.kitti.prepare")
+    g.add_argument("--config", default="mask", choices=sorted(ABLATIONS), help="ablation row")
+    g.add_argument("--out", default="runs/train", help="output directory (rank 0 writes here)")
+
+
+def _schedule_flags(g: argparse._ArgumentGroup) -> None:
+    g.add_argument("--steps", type=int, default=200_000, help="total optimisation steps")
+    g.add_argument("--pretrain-steps", type=int, default=0, help="first steps without matches")
+    g.add_argument(
         "--refine-steps",
         type=int,
         default=None,
         help="last steps with the composite mask (default: steps/4 if the config uses the mask)",
     )
-    p.add_argument("--batch-size", type=int, default=4, help="snippets per process")
-    p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate")
-    p.add_argument(
+    g.add_argument("--batch-size", type=int, default=4, help="snippets per process")
+    g.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate")
+    g.add_argument(
         "--lr-decay-at",
         type=float,
         default=None,
         help="fraction of --steps after which the learning rate is multiplied by --lr-decay "
         "(monodepth2's step decay; default: constant learning rate, as the paper)",
     )
-    p.add_argument("--lr-decay", type=float, default=0.1, help="factor of the step decay")
-    p.add_argument("--beta1", type=float, default=0.9)
-    p.add_argument("--beta2", type=float, default=0.999)
-    p.add_argument("--resnet", type=int, default=50, choices=(18, 34, 50))
-    p.add_argument(
+    g.add_argument("--lr-decay", type=float, default=0.1, help="factor of the step decay")
+    g.add_argument("--beta1", type=float, default=0.9)
+    g.add_argument("--beta2", type=float, default=0.999)
+
+
+def _model_flags(g: argparse._ArgumentGroup) -> None:
+    g.add_argument("--resnet", type=int, default=50, choices=(18, 34, 50))
+    g.add_argument(
         "--pretrained",
         action="store_true",
         help="ImageNet encoder weights from the local torch hub cache (never downloaded)",
     )
-    p.add_argument("--pose-channels", default="paper", choices=("paper", "sfmlearner"))
-    p.add_argument("--rotation", default="axis_angle", choices=("axis_angle", "euler"))
-    p.add_argument("--min-depth", type=float, default=0.1)
-    p.add_argument("--max-depth", type=float, default=100.0)
-    p.add_argument("--depth-output", default="sigmoid", choices=("sigmoid", "log"),
+    g.add_argument("--pose-channels", default="paper", choices=("paper", "sfmlearner"))
+    g.add_argument("--rotation", default="axis_angle", choices=("axis_angle", "euler"))
+    g.add_argument("--min-depth", type=float, default=0.1)
+    g.add_argument("--max-depth", type=float, default=100.0)
+    g.add_argument("--depth-output", default="sigmoid", choices=("sigmoid", "log"),
                    help="depth network output: bounded sigmoid disparity (monodepth2, default) "
                         "or unbounded log-depth (cannot saturate under the depth normalisation)")
-    p.add_argument("--depth-downsample", type=int, default=1,
+    g.add_argument("--depth-downsample", type=int, default=1,
                    help="the depth encoder sees the images downsampled by this factor; its depths "
                    "are upsampled back (loss and pose keep the full resolution; default: 1)")
-    p.add_argument("--pose-scale", type=float, default=0.01,
+    g.add_argument("--pose-scale", type=float, default=0.01,
                    help="pose network output scaling (SfMLearner: 0.01)")
-    p.add_argument(
+
+
+def _objective_flags(g: argparse._ArgumentGroup) -> None:
+    g.add_argument(
         "--num-scales", type=int, default=None, help="depth scales in the loss (default: config's)"
     )
-    p.add_argument("--beta", type=float, default=None,
+    g.add_argument("--beta", type=float, default=None,
                    help="smoothness weight (default: the configuration's, the paper's 0.1)")
-    p.add_argument("--depth-variant", default=None, choices=("mean_aligned", "projected"),
+    g.add_argument("--depth-variant", default=None, choices=("mean_aligned", "projected"),
                    help="depth comparison of the consistency terms (default: the configuration's, "
                    "the paper's mean alignment; projected: the exact one, SC-SfMLearner's)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=2, help="DataLoader worker processes")
-    p.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: cuda if available)")
-    p.add_argument("--ckpt-every", type=int, default=1000, help="checkpoint every N steps")
-    p.add_argument("--log-every", type=int, default=10, help="TensorBoard scalars every N steps")
-    p.add_argument("--image-every", type=int, default=500, help="TensorBoard images every N")
-    p.add_argument(
+
+
+def _process_flags(g: argparse._ArgumentGroup) -> None:
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--workers", type=int, default=2, help="DataLoader worker processes")
+    g.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: cuda if available)")
+    g.add_argument("--ckpt-every", type=int, default=1000, help="checkpoint every N steps")
+    g.add_argument("--log-every", type=int, default=10, help="TensorBoard scalars every N steps")
+    g.add_argument("--image-every", type=int, default=500, help="TensorBoard images every N")
+
+
+def _resume_flags(g: argparse._ArgumentGroup) -> None:
+    g.add_argument(
         "--resume",
         action="store_true",
         help="continue from <out>/checkpoint.pt (an error if there is none, or if the settings "
         "differ from the checkpoint's)",
     )
-    p.add_argument(
+    g.add_argument(
         "--resume-if-exists",
         action="store_true",
         help="continue from <out>/checkpoint.pt if there is one, else start a fresh run",
     )
-    p.add_argument(
+    g.add_argument(
         "--allow-changed",
         nargs="+",
         default=[],
@@ -187,29 +221,28 @@ def _parser() -> argparse.ArgumentParser:
         help="settings (e.g. lr batch-size) that --resume may take from the command line "
         "although the checkpoint was written with other values",
     )
-    p.add_argument(
+    g.add_argument(
         "--overwrite",
         action="store_true",
         help="start a fresh run even if --out already holds one (replacing it)",
     )
-    p.add_argument(
+    g.add_argument(
         "--stop-at",
         type=int,
         default=None,
         help="leave after this global step (with a checkpoint), e.g. for time-limited jobs",
     )
-    p.add_argument("--max-nonfinite", type=int, default=10, help="stop after K bad steps in a row")
-    p.add_argument("--clip-grad", type=float, default=0.0, help="gradient-norm clip (0: off)")
-    p.add_argument("--no-augment", action="store_true", help="no colour jitter / flips")
-    p.add_argument("--flip", default="image-centre",
+    g.add_argument("--max-nonfinite", type=int, default=10, help="stop after K bad steps in a row")
+
+
+def _augment_flags(g: argparse._ArgumentGroup) -> None:
+    g.add_argument("--clip-grad", type=float, default=0.0, help="gradient-norm clip (0: off)")
+    g.add_argument("--no-augment", action="store_true", help="no colour jitter / flips")
+    g.add_argument("--flip", default="image-centre",
                    choices=("image-centre", "principal-point", "none"),
                    help="horizontal flip augmentation (probability 0.5): about the image centre "
                    "(K's cx mirrored), about the principal point (K unchanged: the pose network "
                    "sees the same focus of expansion for a mirrored motion) or none")
-    p.add_argument("--no-progress", action="store_true", help="no tqdm progress bar")
-    p.add_argument("--no-tensorboard", action="store_true")
-    p.add_argument("--debug", action="store_true", help="show the traceback of a user error")
-    return p
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -418,289 +451,349 @@ class _NullBar:
 
 
 # --------------------------------------------------------------------------------------------
-# the loop
+# the trainer
 
 
-def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str, Any]:
-    """Run (or continue) one training run; returns the summary that rank 0 writes."""
+def _process_group(args: argparse.Namespace) -> tuple[torch.device, bool, int, int]:
+    """``(device, distributed, rank, world size)``; under ``torchrun`` the process group is
+    joined (NCCL on GPUs, gloo on the CPU). Fills in ``args.device`` when it is None."""
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
     if args.device is None:
         args.device = "cuda" if torch.cuda.is_available() else "cpu"
     device = torch.device(args.device)
-    if distributed:
-        local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-        if device.type == "cuda":
-            device = torch.device("cuda", local_rank)
-            torch.cuda.set_device(device)
-        if not dist.is_initialized():
-            dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
-        rank, world = dist.get_rank(), dist.get_world_size()
-    else:
-        rank, world = 0, 1
-    main_rank = rank == 0
+    if not distributed:
+        return device, False, 0, 1
+    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+    if device.type == "cuda":
+        device = torch.device("cuda", local_rank)
+        torch.cuda.set_device(device)
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    return device, True, dist.get_rank(), dist.get_world_size()
 
-    # Before anything is read or written: resume or start afresh (refusing what would mix runs).
-    ckpt = _start_or_resume(args, device)
-    if ckpt is not None and ckpt["world_size"] != world:
-        raise UserError(
-            f"resume: checkpoint written by {ckpt['world_size']} processes, now {world}; "
-            "the data order would differ"
-        )
-    if dataset is None:
-        dataset = build_dataset(args)
-    num_scales = objective_config(args).num_scales
-    # Same seed on every rank: identical initial weights (DDP broadcasts rank 0's anyway), and
-    # the weights are a function of --seed alone (seeded right before they are drawn).
-    torch.manual_seed(args.seed)
-    np.random.seed(args.seed)  # noqa: NPY002
-    random.seed(args.seed)
-    model = build_model(
-        args.resnet,
-        args.pretrained,
-        num_scales,
-        args.pose_channels,
-        args.rotation,
-        args.min_depth,
-        args.max_depth,
-        args.depth_output,
-        args.pose_scale,
-        args.depth_downsample,
-    ).to(device)
-    net: torch.nn.Module = model
-    if distributed:
-        ids = [device.index] if device.type == "cuda" else None
-        net = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids)
-    # The fused kernel updates all parameters in one pass: 2.2x faster than the default on the
-    # CPU for the 20M parameters here (a third of a small-image step), same update rule.
-    optimizer = torch.optim.Adam(
-        model.parameters(), lr=args.lr, betas=(args.beta1, args.beta2), fused=True
-    )
 
-    image_size = tuple(dataset[0]["images"].shape[-2:])  # stored for the evaluation apps
-    sampler = ResumableSampler(dataset, world, rank, args.seed)
-    steps_per_epoch = len(sampler) // args.batch_size
-    if steps_per_epoch == 0:
-        raise ValueError(
-            f"data: {len(dataset)} snippets cannot fill one batch of {args.batch_size} "
-            f"on each of {world} processes"
-        )
-    # The loader's own generator keeps its seed draw away from the global RNG, whose state is
-    # part of the checkpoint.
-    loader_gen = torch.Generator().manual_seed(args.seed)
-    loader = DataLoader(
-        dataset,
-        batch_size=args.batch_size,
-        sampler=sampler,
-        num_workers=args.workers,
-        drop_last=True,
-        collate_fn=collate,
-        pin_memory=device.type == "cuda",
-        generator=loader_gen,
-        persistent_workers=False,
-    )
+class Trainer:
+    """One training run, monodepth2's ``Trainer``: built in ``__init__``, run by :meth:`train`.
 
-    ckpt_path = os.path.join(args.out, "checkpoint.pt")
-    if main_rank:
-        os.makedirs(args.out, exist_ok=True)
-        # Partial writes of killed runs (the checkpoint's, and the history's truncation).
-        checkpoint.remove_stale_tmp(ckpt_path)
-        checkpoint.remove_stale_tmp(os.path.join(args.out, "history.jsonl"))
-    step, skipped, in_a_row, seconds_before, bad_matches = 0, 0, 0, 0.0, 0
-    if ckpt is not None:
-        checkpoint.load_weights(model, ckpt["model"], ckpt_path)
-        optimizer.load_state_dict(ckpt["optimizer"])
-        step, skipped, in_a_row = ckpt["step"], ckpt["skipped"], ckpt["in_a_row"]
-        seconds_before = ckpt.get("train_seconds", 0.0)
-        bad_matches = ckpt.get("nonfinite_matches", 0)
-        checkpoint.set_rng_state(ckpt["rng"][rank])
-        del ckpt  # the optimizer holds its own copy of the state
-    if main_rank:
-        with open(os.path.join(args.out, "settings.json"), "w") as f:
-            json.dump(settings(args), f, indent=2)
+    The steps, by name: :meth:`build_model` and :meth:`build_loader` (in that order: the weights
+    are drawn right after seeding), :meth:`restore` (a resumed run's state), :meth:`step` (one
+    optimisation step with the non-finite guard), :meth:`log` (history line, progress bar,
+    TensorBoard), :meth:`save` (the checkpoint, every rank's RNG state in it) and
+    :meth:`finish` (the summary). Rank 0 writes every file; all ranks run every collective.
 
-    def save_checkpoint() -> None:
-        rng = [None] * world
-        if distributed:
-            dist.all_gather_object(rng, checkpoint.rng_state())
-        else:
-            rng = [checkpoint.rng_state()]
-        if main_rank:
-            checkpoint.save(
-                {
-                    "step": step,
-                    "model": model.state_dict(),
-                    "optimizer": optimizer.state_dict(),
-                    "rng": rng,
-                    "skipped": skipped,
-                    "in_a_row": in_a_row,
-                    "nonfinite_matches": bad_matches,
-                    "world_size": world,
-                    "train_seconds": seconds_before + time.perf_counter() - t_start,
-                    "num_scales": num_scales,
-                    "image_size": image_size,
-                    "config": dataclasses.asdict(objective_config(args)),
-                    "args": vars(args),
-                },
-                ckpt_path,
+    Args:
+        args: :func:`parse_args`' namespace.
+        dataset: the snippets (default: :func:`build_dataset` of ``args``).
+    """
+
+    def __init__(self, args: argparse.Namespace, dataset: Dataset | None = None) -> None:
+        self.args = args
+        self.device, self.distributed, self.rank, self.world = _process_group(args)
+        self.main_rank = self.rank == 0
+        # Before anything is read or written: resume or start afresh (refusing what would mix runs).
+        ckpt = _start_or_resume(args, self.device)
+        if ckpt is not None and ckpt["world_size"] != self.world:
+            raise UserError(
+                f"resume: checkpoint written by {ckpt['world_size']} processes, now {self.world}; "
+                "the data order would differ"
             )
+        self.dataset = build_dataset(args) if dataset is None else dataset
+        self.num_scales = objective_config(args).num_scales
+        self.build_model()
+        self.build_loader()
+        self.ckpt_path = os.path.join(args.out, "checkpoint.pt")
+        self.history_path = os.path.join(args.out, "history.jsonl")
+        if self.main_rank:
+            os.makedirs(args.out, exist_ok=True)
+            # Partial writes of killed runs (the checkpoint's, and the history's truncation).
+            checkpoint.remove_stale_tmp(self.ckpt_path)
+            checkpoint.remove_stale_tmp(self.history_path)
+        self.step_count, self.skipped, self.in_a_row = 0, 0, 0
+        self.seconds_before, self.bad_matches = 0.0, 0
+        self.last: dict[str, float] = {}
+        if ckpt is not None:
+            self.restore(ckpt)
+            del ckpt  # the optimizer holds its own copy of the state
+        if self.main_rank:
+            write_json(os.path.join(args.out, "settings.json"), settings(args))
+        self.writer: Any = None
+        self.history: Any = None
+        self.bar: Any = _NullBar()
+        self.t_start = time.perf_counter()
 
-    writer = None
-    bar: Any = _NullBar()
-    history = None
-    if main_rank:
-        if not args.no_tensorboard:
+    # ---------------------------------------------------------------------------- build
+
+    def build_model(self) -> None:
+        """Seed every RNG, draw the weights, wrap them for DDP, make the optimiser."""
+        a = self.args
+        # Same seed on every rank: identical initial weights (DDP broadcasts rank 0's anyway), and
+        # the weights are a function of --seed alone (seeded right before they are drawn).
+        torch.manual_seed(a.seed)
+        np.random.seed(a.seed)  # noqa: NPY002
+        random.seed(a.seed)
+        self.model = model_from_settings(vars(a), self.num_scales, a.pretrained).to(self.device)
+        self.net: torch.nn.Module = self.model
+        if self.distributed:
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            self.net = torch.nn.parallel.DistributedDataParallel(self.model, device_ids=ids)
+        # The fused kernel updates all parameters in one pass: 2.2x faster than the default on the
+        # CPU for the 20M parameters here (a third of a small-image step), same update rule.
+        self.optimizer = torch.optim.Adam(
+            self.model.parameters(), lr=a.lr, betas=(a.beta1, a.beta2), fused=True
+        )
+        self.params = [p for p in self.model.parameters() if p.requires_grad]
+        # The forward pass in train mode updates BatchNorm's running statistics before the loss is
+        # known: a skipped step puts them back (a few thousand numbers, copied on the device).
+        self.buffers = [b for b in self.model.buffers() if b.numel()]
+
+    def build_loader(self) -> None:
+        """The resumable sampler and the loader of this rank's shard."""
+        a = self.args
+        self.image_size = tuple(self.dataset[0]["images"].shape[-2:])  # for the evaluation apps
+        self.sampler = ResumableSampler(self.dataset, self.world, self.rank, a.seed)
+        self.steps_per_epoch = len(self.sampler) // a.batch_size
+        if self.steps_per_epoch == 0:
+            raise ValueError(
+                f"data: {len(self.dataset)} snippets cannot fill one batch of {a.batch_size} "
+                f"on each of {self.world} processes"
+            )
+        # The loader's own generator keeps its seed draw away from the global RNG, whose state is
+        # part of the checkpoint.
+        self.loader = DataLoader(
+            self.dataset,
+            batch_size=a.batch_size,
+            sampler=self.sampler,
+            num_workers=a.workers,
+            drop_last=True,
+            collate_fn=collate,
+            pin_memory=self.device.type == "cuda",
+            generator=torch.Generator().manual_seed(a.seed),
+            persistent_workers=False,
+        )
+
+    def restore(self, ckpt: dict[str, Any]) -> None:
+        """Continue from a checkpoint: weights, optimiser, counters and this rank's RNG states."""
+        checkpoint.load_weights(self.model, ckpt["model"], self.ckpt_path)
+        self.optimizer.load_state_dict(ckpt["optimizer"])
+        self.step_count, self.skipped = ckpt["step"], ckpt["skipped"]
+        self.in_a_row = ckpt["in_a_row"]
+        self.seconds_before = ckpt.get("train_seconds", 0.0)
+        self.bad_matches = ckpt.get("nonfinite_matches", 0)
+        checkpoint.set_rng_state(ckpt["rng"][self.rank])
+
+    # ---------------------------------------------------------------------------- the loop
+
+    def train(self) -> dict[str, Any]:
+        """Run the steps up to ``--stop-at`` (or ``--steps``); returns :meth:`finish`'s summary."""
+        a = self.args
+        self._open_logs()
+        stop_at = a.steps if a.stop_at is None else min(a.stop_at, a.steps)
+        self.t_start, self.steps_this_run = time.perf_counter(), 0
+        self.net.train()
+        try:
+            while self.step_count < stop_at:
+                for batch in self._epoch():
+                    if self.step_count >= stop_at:
+                        break
+                    batch = _to_device(batch, self.device)
+                    stage, finite = self.step(batch)
+                    self.log(stage, finite, batch)
+                    if self.in_a_row >= a.max_nonfinite:
+                        self._stop_nonfinite()
+                    if self.step_count % a.ckpt_every == 0 or self.step_count == stop_at:
+                        self.save()
+        finally:
+            self._close_logs()
+        return self.finish()
+
+    def _epoch(self) -> DataLoader:
+        """The loader at the current step: the epoch's order, the part already consumed skipped."""
+        epoch, offset = divmod(self.step_count, self.steps_per_epoch)
+        self.sampler.set_epoch(epoch)
+        if hasattr(self.dataset, "set_epoch"):
+            self.dataset.set_epoch(epoch)  # augmentation draws depend on (seed, index, epoch)
+        self.sampler.skip = offset * self.args.batch_size
+        return self.loader
+
+    def step(self, batch: dict[str, Any]) -> tuple[str, bool]:
+        """One optimisation step on a batch on the device; returns its stage and whether it was
+        finite (else skipped).
+
+        A non-finite loss or gradient (on any rank: the gradients are all-reduced) skips the
+        update and puts BatchNorm's running statistics back as they were before the forward pass.
+        """
+        a, step = self.args, self.step_count
+        stage, cfg = stage_config(a, step)
+        for group in self.optimizer.param_groups:
+            group["lr"] = learning_rate(a, step)
+        self.bad_matches += sum(batch.get("nonfinite_matches", []))
+        saved_buffers = [b.detach().clone() for b in self.buffers]
+        losses = forward_losses(self.net, cfg, batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        losses["total"].backward()
+        max_norm = a.clip_grad if a.clip_grad > 0 else math.inf
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.params, max_norm)
+        names = sorted(losses)
+        values = torch.stack([losses[k].detach().float().reshape(()) for k in names])
+        values = torch.cat([values, grad_norm.detach().float().reshape(1)])
+        if self.distributed:
+            # Gradients are all-reduced, so a NaN anywhere is a NaN everywhere; the loss values
+            # are averaged for logging. One host sync per step, here.
+            dist.all_reduce(values)
+            values /= self.world
+        values_list = values.tolist()
+        finite = all(math.isfinite(v) for v in values_list)
+        if finite:
+            self.optimizer.step()
+            self.in_a_row = 0
+        else:
+            self.optimizer.zero_grad(set_to_none=True)
+            with torch.no_grad():
+                for b, saved in zip(self.buffers, saved_buffers, strict=True):
+                    b.copy_(saved)
+            self.skipped += 1
+            self.in_a_row += 1
+        self.step_count += 1
+        self.steps_this_run += 1
+        self.last = dict(zip(names + ["grad_norm"], values_list, strict=True))
+        return stage, finite
+
+    # ---------------------------------------------------------------------------- log, save
+
+    def _open_logs(self) -> None:
+        """Rank 0: TensorBoard, the history (a fresh run's old files removed, a resumed run's
+        lines after its checkpoint dropped) and the progress bar."""
+        a, step = self.args, self.step_count
+        if not self.main_rank:
+            return
+        if not a.no_tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
-            writer = SummaryWriter(os.path.join(args.out, "tb"), purge_step=step)
-        history_path = os.path.join(args.out, "history.jsonl")
+            self.writer = SummaryWriter(os.path.join(a.out, "tb"), purge_step=step)
         if step == 0:
             # A fresh run (allowed by _start_or_resume) replaces an old run's files; the old
             # checkpoint goes too, or a kill before the first save would leave it to --resume.
             for name in ("history.jsonl", "summary.json", "checkpoint.pt"):
-                if os.path.exists(os.path.join(args.out, name)):
-                    os.remove(os.path.join(args.out, name))
+                if os.path.exists(os.path.join(a.out, name)):
+                    os.remove(os.path.join(a.out, name))
         else:
-            _truncate_history(history_path, step)
-        history = open(history_path, "a", buffering=1)  # noqa: SIM115 (line-buffered; closed below)
-        if not args.no_progress:
+            _truncate_history(self.history_path, step)
+        self.history = open(self.history_path, "a", buffering=1)  # noqa: SIM115 (closed below)
+        if not a.no_progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=args.steps, initial=step, desc=args.config, dynamic_ncols=True)
+            self.bar = tqdm(total=a.steps, initial=step, desc=a.config, dynamic_ncols=True)
 
-    stop_at = args.steps if args.stop_at is None else min(args.stop_at, args.steps)
-    params = [p for p in model.parameters() if p.requires_grad]
-    # The forward pass in train mode updates BatchNorm's running statistics before the loss is
-    # known: a skipped step puts them back (a few thousand numbers, copied on the device).
-    buffers = [b for b in model.buffers() if b.numel()]
-    t_start, steps_this_run = time.perf_counter(), 0
-    last: dict[str, float] = {}
-    net.train()
-    try:
-        while step < stop_at:
-            epoch, offset = divmod(step, steps_per_epoch)
-            sampler.set_epoch(epoch)
-            if hasattr(dataset, "set_epoch"):
-                dataset.set_epoch(epoch)  # augmentation draws depend on (seed, index, epoch)
-            sampler.skip = offset * args.batch_size
-            for batch in loader:
-                if step >= stop_at:
-                    break
-                stage, cfg = stage_config(args, step)
-                for group in optimizer.param_groups:
-                    group["lr"] = learning_rate(args, step)
-                batch = _to_device(batch, device)
-                bad_matches += sum(batch.get("nonfinite_matches", []))
-                saved_buffers = [b.detach().clone() for b in buffers]
-                losses = forward_losses(net, cfg, batch)
-                optimizer.zero_grad(set_to_none=True)
-                losses["total"].backward()
-                max_norm = args.clip_grad if args.clip_grad > 0 else math.inf
-                grad_norm = torch.nn.utils.clip_grad_norm_(params, max_norm)
-                names = sorted(losses)
-                values = torch.stack([losses[k].detach().float().reshape(()) for k in names])
-                values = torch.cat([values, grad_norm.detach().float().reshape(1)])
-                if distributed:
-                    # Gradients are all-reduced, so a NaN anywhere is a NaN everywhere; the loss
-                    # values are averaged for logging. One host sync per step, here.
-                    dist.all_reduce(values)
-                    values /= world
-                values_list = values.tolist()
-                finite = all(math.isfinite(v) for v in values_list)
-                if finite:
-                    optimizer.step()
-                    in_a_row = 0
-                else:
-                    optimizer.zero_grad(set_to_none=True)
-                    with torch.no_grad():
-                        for b, saved in zip(buffers, saved_buffers, strict=True):
-                            b.copy_(saved)
-                    skipped += 1
-                    in_a_row += 1
-                step += 1
-                steps_this_run += 1
-                last = dict(zip(names + ["grad_norm"], values_list, strict=True))
-                if main_rank:
-                    assert history is not None
-                    rec = {"step": step, "stage": stage, "skipped": not finite, **last}
-                    history.write(json.dumps(rec) + "\n")
-                    bar.update(1)
-                    bar.set_postfix_str(
-                        " ".join(f"{k[:6]}={v:.3g}" for k, v in last.items() if k != "grad_norm")
-                        + (f" skipped={skipped}" if skipped else "")
-                    )
-                    if writer is not None and (step % args.log_every == 0 or step == 1):
-                        for k, v in last.items():
-                            writer.add_scalar(f"loss/{k}" if k != "grad_norm" else k, v, step)
-                        writer.add_scalar("skipped_nonfinite", skipped, step)
-                    if writer is not None and (step % args.image_every == 0 or step == 1):
-                        with torch.no_grad():
-                            disp = model.depth.forward_disp(batch["images"][:1, 1])[0][0, 0]
-                        writer.add_image("disparity/target", _colormap(disp), step)
-                        writer.add_image("image/target", batch["images"][0, 1].cpu(), step)
-                if in_a_row >= args.max_nonfinite:
-                    if main_rank:
-                        _write_summary(args.out, _summary(args, step, skipped, bad_matches,
-                                                          world, time.perf_counter() - t_start,
-                                                          seconds_before, last))
-                    raise NonFiniteError(
-                        f"{in_a_row} consecutive steps with a non-finite loss or gradient "
-                        f"(step {step}, {skipped} skipped in total)"
-                    )
-                if step % args.ckpt_every == 0 or step == stop_at:
-                    if main_rank:
-                        history.flush()
-                    save_checkpoint()
-    finally:
-        bar.close()
-        if history is not None:
-            history.close()
-        if writer is not None:
-            writer.close()
+    def _close_logs(self) -> None:
+        self.bar.close()
+        if self.history is not None:
+            self.history.close()
+        if self.writer is not None:
+            self.writer.close()
 
-    elapsed = time.perf_counter() - t_start
-    max_diff = _max_param_diff_across_ranks(params) if distributed else 0.0
-    summary = _summary(args, step, skipped, bad_matches, world, elapsed, seconds_before, last)
-    summary["max_param_diff_across_ranks"] = max_diff
-    summary["ranks_in_sync"] = max_diff == 0.0
-    summary_path = os.path.join(args.out, "summary.json")
-    if steps_this_run == 0 and os.path.exists(summary_path):
-        # Resuming a finished run does no work: keep the summary of the run that did it.
-        with open(summary_path) as f:
-            return json.load(f)
-    if main_rank:
-        _write_summary(args.out, summary)
-    return summary
+    def log(self, stage: str, finite: bool, batch: dict[str, Any]) -> None:
+        """Rank 0: the step's history line, the progress bar and the TensorBoard scalars/images."""
+        if not self.main_rank:
+            return
+        a, step, last = self.args, self.step_count, self.last
+        rec = {"step": step, "stage": stage, "skipped": not finite, **last}
+        self.history.write(json.dumps(rec) + "\n")
+        self.bar.update(1)
+        self.bar.set_postfix_str(
+            " ".join(f"{k[:6]}={v:.3g}" for k, v in last.items() if k != "grad_norm")
+            + (f" skipped={self.skipped}" if self.skipped else "")
+        )
+        if self.writer is None:
+            return
+        if step % a.log_every == 0 or step == 1:
+            for k, v in last.items():
+                self.writer.add_scalar(f"loss/{k}" if k != "grad_norm" else k, v, step)
+            self.writer.add_scalar("skipped_nonfinite", self.skipped, step)
+        if step % a.image_every == 0 or step == 1:
+            with torch.no_grad():
+                disp = self.model.depth.forward_disp(batch["images"][:1, 1])[0][0, 0]
+            self.writer.add_image("disparity/target", _colormap(disp), step)
+            self.writer.add_image("image/target", batch["images"][0, 1].cpu(), step)
 
+    def save(self) -> None:
+        """The checkpoint (atomic; rank 0 writes it, every rank contributes its RNG state)."""
+        if self.main_rank:
+            self.history.flush()
+        if self.distributed:
+            rng: list[Any] = [None] * self.world
+            dist.all_gather_object(rng, checkpoint.rng_state())
+        else:
+            rng = [checkpoint.rng_state()]
+        if not self.main_rank:
+            return
+        a = self.args
+        checkpoint.save(
+            {
+                "step": self.step_count,
+                "model": self.model.state_dict(),
+                "optimizer": self.optimizer.state_dict(),
+                "rng": rng,
+                "skipped": self.skipped,
+                "in_a_row": self.in_a_row,
+                "nonfinite_matches": self.bad_matches,
+                "world_size": self.world,
+                "train_seconds": self.seconds_before + time.perf_counter() - self.t_start,
+                "num_scales": self.num_scales,
+                "image_size": self.image_size,
+                "config": dataclasses.asdict(objective_config(a)),
+                "args": vars(a),
+            },
+            self.ckpt_path,
+        )
 
-def _summary(
-    args: argparse.Namespace,
-    step: int,
-    skipped: int,
-    bad_matches: int,
-    world: int,
-    elapsed: float,
-    seconds_before: float,
-    last: dict[str, float],
-) -> dict[str, Any]:
-    return {
-        "config": args.config,
-        "step": step,
-        "steps": args.steps,
-        "finished": step >= args.steps,
-        "skipped_nonfinite": skipped,
-        # Match rows with a NaN/inf coordinate, made invalid when read (counted per use).
-        "nonfinite_matches": bad_matches,
-        "world_size": world,
-        "seconds_this_run": elapsed,
-        # Over all runs of a resumed training (wall clock of the steps, not of start-up).
-        "seconds_per_step": (seconds_before + elapsed) / max(step, 1),
-        "last": last,
-    }
+    # ---------------------------------------------------------------------------- the end
+
+    def summary(self, elapsed: float) -> dict[str, Any]:
+        """What ``summary.json`` holds (``elapsed``: seconds of this run's steps)."""
+        return {
+            "config": self.args.config,
+            "step": self.step_count,
+            "steps": self.args.steps,
+            "finished": self.step_count >= self.args.steps,
+            "skipped_nonfinite": self.skipped,
+            # Match rows with a NaN/inf coordinate, made invalid when read (counted per use).
+            "nonfinite_matches": self.bad_matches,
+            "world_size": self.world,
+            "seconds_this_run": elapsed,
+            # Over all runs of a resumed training (wall clock of the steps, not of start-up).
+            "seconds_per_step": (self.seconds_before + elapsed) / max(self.step_count, 1),
+            "last": self.last,
+        }
+
+    def _stop_nonfinite(self) -> None:
+        if self.main_rank:
+            write_json(os.path.join(self.args.out, "summary.json"),
+                       self.summary(time.perf_counter() - self.t_start))
+        raise NonFiniteError(
+            f"{self.in_a_row} consecutive steps with a non-finite loss or gradient "
+            f"(step {self.step_count}, {self.skipped} skipped in total)"
+        )
+
+    def finish(self) -> dict[str, Any]:
+        """The summary (ranks compared: their parameters must be identical); rank 0 writes it."""
+        elapsed = time.perf_counter() - self.t_start
+        max_diff = _max_param_diff_across_ranks(self.params) if self.distributed else 0.0
+        summary = self.summary(elapsed)
+        summary["max_param_diff_across_ranks"] = max_diff
+        summary["ranks_in_sync"] = max_diff == 0.0
+        summary_path = os.path.join(self.args.out, "summary.json")
+        if self.steps_this_run == 0 and os.path.exists(summary_path):
+            # Resuming a finished run does no work: keep the summary of the run that did it.
+            with open(summary_path) as f:
+                return json.load(f)
+        if self.main_rank:
+            write_json(summary_path, summary)
+        return summary
 
 
-def _write_summary(out: str, summary: dict[str, Any]) -> None:
-    with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=2)
+def train(args: argparse.Namespace, dataset: Dataset | None = None) -> dict[str, Any]:
+    """Run (or continue) one training run; returns the summary that rank 0 writes."""
+    return Trainer(args, dataset).train()
 
 
 def _truncate_history(path: str, step: int) -> None:
