@@ -1,4 +1,4 @@
-"""Synthetic KITTI generator (examples/kitti/synthetic.py): layout, geometry, determinism."""
+"""Synthetic KITTI generator (package examples.kitti.synthetic): layout, geometry, determinism."""
 
 from __future__ import annotations
 

@@ -1,73 +1,10 @@
-"""Synthetic KITTI-format data: a procedural street rendered in the real KITTI layouts.
+"""The generator of :mod:`examples.kitti.synthetic`: drives, frames and the KITTI files.
 
-The generator writes, deterministically from a seed, a small data set that the KITTI readers
-(:mod:`examples.kitti.formats`) and the rest of the pipeline consume exactly as they would the
-real thing, plus the ground truth that real KITTI does not have (dense depth, moving-object
-masks, exact poses)::
-
-    python -m examples.kitti.synthetic --out /tmp/kitti_synth --frames 200 --size 375 1242
-    python -m examples.kitti.synthetic --out /tmp/hard --exposure 0.5 --exposure-gradient 0.3 \\
-        --light-blobs 0.3 --cars many
-
-or from Python::
-
-    from examples.kitti.synthetic import Inconsistency, generate
-    data = generate("/tmp/kitti_synth", frames=12, size=(64, 208), seed=0)
-    data.raw_root, data.test_split, data.gt_dir
-    hard = generate("/tmp/hard", frames=12, size=(64, 208),
-                    inconsistency=Inconsistency(exposure=0.5, light_blobs=0.3, cars="none"))
-
-Layout written under ``out`` (``<date>`` defaults to ``2011_09_26``, ``<drv>`` is
-``<date>_drive_0001_sync`` for the training drive and ``<date>_drive_0002_sync`` for the
-test drive)::
-
-    raw/<date>/calib_cam_to_cam.txt       S/K/D/R/T/S_rect/R_rect/P_rect_0{0..3}
-    raw/<date>/calib_velo_to_cam.txt      R, T (velodyne -> unrectified cam 0), delta_f, delta_c
-    raw/<date>/calib_imu_to_velo.txt      R, T (IMU -> velodyne)
-    raw/<date>/<drv>/image_02/data/%010d.png         left colour (uint8 RGB PNG, H x W)
-    raw/<date>/<drv>/image_02/timestamps.txt
-    raw/<date>/<drv>/image_03/data/%010d.png         right colour
-    raw/<date>/<drv>/image_03/timestamps.txt
-    raw/<date>/<drv>/velodyne_points/data/%010d.bin  float32 (x, y, z, reflectance) rows
-    raw/<date>/<drv>/velodyne_points/timestamps{,_start,_end}.txt
-    raw/<date>/<drv>/oxts/data/%010d.txt             30 values per packet
-    raw/<date>/<drv>/oxts/{timestamps.txt,dataformat.txt}
-    odometry/sequences/00/{image_2,image_3}/%06d.png  colour, hard links to the training drive
-    odometry/sequences/00/velodyne/%06d.bin
-    odometry/sequences/00/{calib.txt,times.txt}       P0..P3, Tr (velodyne -> rectified cam 0)
-    odometry/sequences/09/...                         the same for the test drive
-    odometry/poses/{00,09}.txt                        rectified cam 0 to world, first = identity
-    splits/eigen/test_files.txt                       test drive, frames 1 .. n-2, side "l"
-    splits/eigen_zhou/train_files.txt                 training drive, frames 1 .. n-2 minus val
-    splits/eigen_zhou/val_files.txt                   every 10th of those frames
-    gt/<drv>/%010d.npz      depth (H, W) float16: camera-z depth of image_02, 0 = sky or > 1 km;
-                            moving (H, W) bool: pixels of image_02 that see a moving car
-    gt/<drv>/trajectory.npz times (n,), T_w_imu, T_w_velo, T_w_cam0 (rectified), T_w_cam2,
-                            T_w_cam3 (n, 4, 4), K_02, K_03 (3, 3), gain_02, gain_03 (n,),
-                            T_w_cars (n, m, 4, 4) of the moving cars (m = 0: none); only
-                            with the knob on: ramp_angle_0{2,3} (n,) exposure-ramp
-                            directions (rad), light_blobs_0{2,3} (n, 3, 4) blobs (x, y,
-                            sigma in pixels, signed amplitude)
-    inconsistency.json      the Inconsistency knobs (``Inconsistency(**json.load(f))``)
-
-The world frame of ``trajectory.npz`` is the oxts one: East-North-Up axes with the first IMU
-position at the origin, i.e. the frame in which the KITTI devkit / pykitti oxts poses come out
-(``T_w_imu`` of frame 0 has zero translation and the true heading as its rotation).
-The scene: a curved road with lane markings, kerbs and paving, facades with irregular windows,
-brick and posters, poles, parked cars, two cars driving ahead in the ego lane and oncoming cars
-(moving independently of the camera), per-frame exposure changes (smooth drift and
-auto-exposure steps, different for the two cameras), vignetting and sensor noise. Rendering is
-analytic ray casting (ground plane + oriented boxes) with trilinear mip-mapped textures; the
-LiDAR is a 64-beam spinning scanner (+2 deg .. -24.8 deg) ray cast in the same scene and time.
-
-The photometric inconsistency is set by :class:`Inconsistency` (``generate(...,
-inconsistency=...)``, flags ``--exposure``, ``--exposure-gradient``, ``--light-blobs``,
-``--cars``); the defaults are the data above, byte for byte: ``exposure`` (i.i.d. gains within
-[1/(1+e), 1+e] instead of the drift), ``exposure_gradient`` (a linear ramp spanning [1-g, 1+g]
-in a random direction each frame), ``light_blobs`` (3 Gaussian blobs of gain 1 +- l each
-frame), ``cars`` (``"default"``, ``"none"``, ``"many"``: 3x, in platoons of three). Each knob
-has its own random stream per (seed, drive, frame) and applies to both cameras with separate
-draws.
+A drive is a trajectory through a street of :mod:`.scene` (speed, lane sway, suspension, the
+exposure of both cameras and the photometric knobs of :class:`Inconsistency`); every frame is
+rendered by :mod:`.render` in worker processes and written, with the calibration, oxts packets,
+timestamps, LiDAR scans, odometry copies and splits, in the layouts of the real data set (the
+package docstring lists them).
 """
 
 from __future__ import annotations
@@ -88,10 +25,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from examples.kitti import _scene
 from examples.kitti.cli import add_common_flags, make_parser
 from examples.kitti.errors import UserError, reported
 from examples.kitti.formats import EARTH_RADIUS  # the packets invert oxts_to_poses
+from examples.kitti.synthetic.render import camera_response, cast_lidar, render_view
+from examples.kitti.synthetic.scene import CAR_MODES, Scene, build_scene
 
 try:  # tqdm is in the "examples" extra; the generator works without it.
     from tqdm import tqdm
@@ -170,10 +108,10 @@ class Inconsistency:
                            _number("exposure_gradient", self.exposure_gradient, 0.0, 1.0))
         object.__setattr__(self, "light_blobs", _number("light_blobs", self.light_blobs, 0.0, 1.0))
         if not isinstance(self.cars, str):
-            raise TypeError(f"cars: expected one of {_scene.CAR_MODES}, got {self.cars!r} "
+            raise TypeError(f"cars: expected one of {CAR_MODES}, got {self.cars!r} "
                             f"({type(self.cars).__name__})")
-        if self.cars not in _scene.CAR_MODES:
-            raise ValueError(f"cars: expected one of {_scene.CAR_MODES}, got {self.cars!r}")
+        if self.cars not in CAR_MODES:
+            raise ValueError(f"cars: expected one of {CAR_MODES}, got {self.cars!r}")
 
 
 @dataclass(frozen=True)
@@ -319,7 +257,7 @@ class _Drive:
     s_ego: np.ndarray            # road arclength of the vehicle
     T_w_imu: np.ndarray          # scene frame (ground at z = 0)
     euler: np.ndarray            # (n, 3) roll, pitch, yaw
-    scene: _scene.Scene
+    scene: Scene
     gain: dict[int, np.ndarray]
     origin: np.ndarray           # first IMU position in the scene frame
     # Per camera: (n,) exposure-ramp angles and (n, LIGHT_BLOBS, 4) light blobs (x, y, sigma in
@@ -352,7 +290,7 @@ def _make_drive(seed: int, number: int, n: int, date: str, size: tuple[int, int]
              (0.72 * length, width, -sign * rng.uniform(1 / 90, 1 / 45)),
              (length + 70.0, 20.0, sign * rng.uniform(1 / 120, 1 / 60))]
     texel_scale = float(np.clip(2.0 ** np.round(np.log2(FULL_SIZE[1] / size[1])), 1.0, 4.0))
-    scene = _scene.build_scene(rng, -45.0, length + 170.0, turns, texel_scale, s_ego, times,
+    scene = build_scene(rng, -45.0, length + 170.0, turns, texel_scale, s_ego, times,
                                inc.cars, np.random.default_rng([seed, number, _STREAM_CARS]))
 
     # Lane keeping with a little sway, suspension pitch / roll and bounce.
@@ -468,13 +406,13 @@ def _render_frame(task: tuple[int, int]) -> int:
     rng = np.random.default_rng([st["seed"], drive.number, i, 7])
     t, s_hint = float(drive.times[i]), float(drive.s_ego[i])
     for c in (2, 3):
-        rad, depth, moving = _scene.render_view(drive.scene, t, poses[f"T_w_cam{c}"][i], cal.K,
+        rad, depth, moving = render_view(drive.scene, t, poses[f"T_w_cam{c}"][i], cal.K,
                                                 H, W, s_hint)
         noise = rng.normal(0.0, 1.0 / 255.0, rad.shape).astype(np.float32)
         shading = _shading(H, W, st["inconsistency"].exposure_gradient,
                            drive.ramp[c][i] if c in drive.ramp else None,
                            drive.blobs[c][i] if c in drive.blobs else None)
-        img = _scene.camera_response(rad, float(drive.gain[c][i]), st["vignette"][c], noise,
+        img = camera_response(rad, float(drive.gain[c][i]), st["vignette"][c], noise,
                                      shading)
         cv2.imwrite(str(ddir / f"image_0{c}" / "data" / f"{i:010d}.png"), img[..., ::-1],
                     [cv2.IMWRITE_PNG_COMPRESSION, 1])
@@ -484,7 +422,7 @@ def _render_frame(task: tuple[int, int]) -> int:
             far = ~(depth < GT_MAX_DEPTH)
             gt = np.where(far, 0.0, depth).astype(np.float16)
             np.savez(gtdir / f"{i:010d}.npz", depth=gt, moving=moving)
-    scan = _scene.cast_lidar(drive.scene, t, poses["T_w_velo"][i], st["elevation"],
+    scan = cast_lidar(drive.scene, t, poses["T_w_velo"][i], st["elevation"],
                              st["azimuths"], 120.0, s_hint)
     scan.tofile(ddir / "velodyne_points" / "data" / f"{i:010d}.bin")
     return i
@@ -823,7 +761,7 @@ def _generate(out_dir: str | os.PathLike, frames: int, seed: int, size: tuple[in
     return SyntheticKitti(**{**data.__dict__, "seconds": time.perf_counter() - t_start})
 
 
-def _car_poses(scene: _scene.Scene, t: float) -> np.ndarray:
+def _car_poses(scene: Scene, t: float) -> np.ndarray:
     """(m, 4, 4) world poses (scene frame) of the moving cars at time ``t``."""
     b = scene.boxes_at(t)
     sel = np.nonzero(b.moving)[0][: len(scene.cars.s0)]      # the body boxes come first
@@ -842,7 +780,10 @@ def main(argv: list[str] | None = None) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line of ``python -m examples.kitti.synthetic``."""
-    ap = make_parser("python -m examples.kitti.synthetic", __doc__.split("\n\nor from Python")[0])
+    from examples.kitti import synthetic  # the package's docstring is the command's help
+
+    doc = synthetic.__doc__ or ""
+    ap = make_parser("python -m examples.kitti.synthetic", doc.split("\n\nor from Python")[0])
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--frames", type=int, default=200, help="frames of the training drive")
     ap.add_argument("--test-frames", type=int, default=None,
@@ -866,7 +807,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "direction, 0 <= G < 1")
     g.add_argument("--light-blobs", type=float, default=0.0, metavar="L",
                    help="3 soft light / shadow blobs a frame with gains 1 +- L, 0 <= L < 1")
-    g.add_argument("--cars", choices=_scene.CAR_MODES, default="default",
+    g.add_argument("--cars", choices=CAR_MODES, default="default",
                    help="moving cars: default, none, or many (3x)")
     add_common_flags(ap)
     return ap
@@ -887,7 +828,3 @@ def _main(argv: list[str]) -> None:
     total = sum(d.frames.values())
     print(f"wrote {total} frames ({', '.join(f'{k}: {v}' for k, v in d.frames.items())}) at "
           f"{d.size[0]}x{d.size[1]} to {d.root} in {d.seconds:.1f} s")
-
-
-if __name__ == "__main__":
-    main()

@@ -1,4 +1,4 @@
-"""Procedural street scene and vectorised NumPy ray caster behind ``examples.kitti.synthetic``.
+"""The procedural street of :mod:`examples.kitti.synthetic`: textures, road, boxes, traffic.
 
 The world frame is East-North-Up (metres, z up) with the ground plane at ``z = 0``. The scene is
 a curved road (a centreline given by its curvature as a function of arclength), an infinite
@@ -8,7 +8,7 @@ cars that drive along the lanes. Everything is rendered analytically (ray/plane 
 tests, no meshes). Aliasing is kept in check by trilinear mip-mapped texture filtering with the
 per-pixel footprint; geometric edges are not super-sampled.
 
-This module is private: the public entry point is :func:`examples.kitti.synthetic.generate`.
+:func:`build_scene` draws one street from a random generator; :mod:`.render` casts rays into it.
 """
 
 from __future__ import annotations
@@ -419,7 +419,29 @@ def build_scene(rng: np.random.Generator, s_min: float, s_max: float, turns: lis
     ``"many"`` (two more cars in front of every default car, at its speed: 3x as many cars in
     both lanes, see :func:`_platoons`). ``rng`` draws the same values in every mode (the rest
     of the scene and the drive stay the same); the extra cars of ``"many"`` come from
-    ``car_rng``."""
+    ``car_rng``. The pieces draw from ``rng`` in a fixed order (road, textures, the two sides
+    of the street, traffic, sun): the scene of a seed never changes."""
+    road = _road(rng, s_min, s_max, turns)
+    tex = _textures(rng, texel_scale)
+    static = Boxes.concat([b for side in (-1.0, 1.0)
+                           for b in _street_side(rng, road, side, s_min, s_max, tex)])
+    movers = _traffic(rng, ego_s, ego_t, tex)
+    az = rng.uniform(-np.pi, np.pi)
+    sun = np.array([np.cos(0.6) * np.cos(az), np.cos(0.6) * np.sin(az), np.sin(0.6)])
+    if cars == "none":
+        movers = movers.select(np.zeros(len(movers.s0), bool))
+    elif cars == "many":
+        if car_rng is None:
+            raise ValueError('cars="many" needs car_rng')
+        movers = _platoons(car_rng, movers, tex.paints, tex.glass)
+    elif cars != "default":
+        raise ValueError(f"cars: expected one of {CAR_MODES}, got {cars!r}")
+    return Scene(road, static, movers, tex.bank, tex.ground, tex.sky, sun)
+
+
+def _road(rng: np.random.Generator, s_min: float, s_max: float, turns: list[tuple]) -> Road:
+    """The centreline: curvature a sum of Gaussian ``turns`` in arclength, integrated from a
+    random heading, with arclength 0 at the origin."""
     ds = 0.25
     s = np.arange(s_min, s_max + ds, ds)
     kappa = np.zeros_like(s)
@@ -432,72 +454,94 @@ def build_scene(rng: np.random.Generator, s_min: float, s_max: float, turns: lis
     x = np.concatenate([[0.0], np.cumsum(np.cos((heading[1:] + heading[:-1]) / 2) * ds)])
     y = np.concatenate([[0.0], np.cumsum(np.sin((heading[1:] + heading[:-1]) / 2) * ds)])
     x, y = x - x[i0], y - y[i0]
-    road = Road(s, x, y, heading)
+    return Road(s, x, y, heading)
 
+
+@dataclass
+class _Textures:
+    """The street's textures in one bank: their indices by use."""
+
+    bank: TextureBank
+    ground: int
+    facades: list[int]
+    paints: list[int]
+    glass: list[int]
+    pole: int
+    sky: int
+
+
+def _textures(rng: np.random.Generator, texel_scale: float) -> _Textures:
+    """Ground, 6 facades, 6 car paints, 2 glass, a pole grey and the sky (texel size grows with
+    ``texel_scale``, i.e. for smaller images)."""
     bank = TextureBank()
     px = 0.025 * texel_scale
-    ground_tex = bank.add(ground_texture(rng, px), px)
+    ground = bank.add(ground_texture(rng, px), px)
     facades = [bank.add(facade_texture(rng, 0.02 * texel_scale), 0.02 * texel_scale)
                for _ in range(6)]
     paints = [bank.add(car_texture(rng, 0.02 * texel_scale, False), 0.02 * texel_scale)
               for _ in range(6)]
     glass = [bank.add(car_texture(rng, 0.02 * texel_scale, True), 0.02 * texel_scale)
              for _ in range(2)]
-    pole_tex = bank.add(car_texture(rng, 0.02 * texel_scale, False, grey=True),
-                        0.02 * texel_scale)
+    pole = bank.add(car_texture(rng, 0.02 * texel_scale, False, grey=True), 0.02 * texel_scale)
     sky_rad = 2 * np.pi / 1024 * min(texel_scale, 2.0)
-    sky_tex = bank.add(sky_texture(rng, sky_rad), sky_rad)
+    sky = bank.add(sky_texture(rng, sky_rad), sky_rad)
     bank.finalize()
+    return _Textures(bank, ground, facades, paints, glass, pole, sky)
 
-    def place(sv: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        cx, cy, th = road.at(sv)
-        return cx - np.sin(th) * d, cy + np.cos(th) * d, th
 
-    parts = []
-    # Buildings along both sides, oriented with the road at their middle.
-    for side in (-1.0, 1.0):
-        cur = s_min
-        bs, bd, bh = [], [], []
-        while cur < s_max:
-            width = rng.uniform(6.0, 18.0)
-            bs.append(cur + width / 2)
-            setback = rng.uniform(8.5, 11.0)
-            depth = rng.uniform(8.0, 14.0)
-            bd.append((side * (setback + depth / 2), width / 2, depth / 2))
-            bh.append(rng.uniform(6.0, 18.0) / 2)
-            cur += width + (0.0 if rng.random() < 0.5 else rng.uniform(1.0, 6.0))
-        bs = np.array(bs)
-        bd = np.array(bd)
-        hgt = np.array(bh)
-        bx, by, th = place(bs, bd[:, 0])
-        n = len(bs)
-        parts.append(Boxes(np.stack([bx, by, hgt], -1), rot_z(th),
-                           np.stack([bd[:, 1], bd[:, 2], hgt], -1),
-                           rng.choice(facades, n), rng.uniform(0, 20, (n, 2)), np.zeros(n, bool)))
-        # Street poles (lamps / signs) on the pavement.
-        ps = np.arange(s_min, s_max, 1.0)[::1]
-        ps = ps[rng.random(len(ps)) < 1.0 / 18.0]
-        px_, py_, pth = place(ps, np.full(len(ps), side * 6.6))
-        n = len(ps)
-        parts.append(Boxes(np.stack([px_, py_, np.full(n, 2.5)], -1), rot_z(pth),
-                           np.tile([0.09, 0.09, 2.5], (n, 1)), np.full(n, pole_tex),
-                           rng.uniform(0, 5, (n, 2)), np.zeros(n, bool)))
-        # Parked cars in the parking lane.
-        cs, cur = [], s_min
-        while cur < s_max:
-            if rng.random() < 0.6:
-                cs.append(cur + rng.uniform(-0.3, 0.3))
-            cur += rng.uniform(5.5, 7.5)
-        cs = np.array(cs)
-        n = len(cs)
-        cx, cy, cth = place(cs, side * rng.uniform(4.6, 4.9, n))
-        cth = cth + rng.normal(0, 0.03, n) + (np.pi if side > 0 else 0.0) * (rng.random(n) < 0.5)
-        parts.append(_car_boxes(cx, cy, cth, rng.choice(paints, n), rng.choice(glass, n),
-                                rng.uniform(0, 5, (n, 2)), False))
-    static = Boxes.concat(parts)
+def _place(road: Road, sv: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World ``(x, y, heading)`` of road coordinates (arclength ``sv``, lateral offset ``d``)."""
+    cx, cy, th = road.at(sv)
+    return cx - np.sin(th) * d, cy + np.cos(th) * d, th
 
-    # Moving cars: one or two ahead in the ego lane (kept >= 9 m ahead at all times) and
-    # oncoming cars in the other lane.
+
+def _street_side(rng: np.random.Generator, road: Road, side: float, s_min: float, s_max: float,
+                 tex: _Textures) -> list[Boxes]:
+    """One side of the street (``side`` -1 right, +1 left): buildings oriented with the road at
+    their middle, street poles on the pavement, parked cars in the parking lane."""
+    cur = s_min
+    bs, bd, bh = [], [], []
+    while cur < s_max:
+        width = rng.uniform(6.0, 18.0)
+        bs.append(cur + width / 2)
+        setback = rng.uniform(8.5, 11.0)
+        depth = rng.uniform(8.0, 14.0)
+        bd.append((side * (setback + depth / 2), width / 2, depth / 2))
+        bh.append(rng.uniform(6.0, 18.0) / 2)
+        cur += width + (0.0 if rng.random() < 0.5 else rng.uniform(1.0, 6.0))
+    bs_, bd_, hgt = np.array(bs), np.array(bd), np.array(bh)
+    bx, by, th = _place(road, bs_, bd_[:, 0])
+    n = len(bs_)
+    buildings = Boxes(np.stack([bx, by, hgt], -1), rot_z(th),
+                      np.stack([bd_[:, 1], bd_[:, 2], hgt], -1),
+                      rng.choice(tex.facades, n), rng.uniform(0, 20, (n, 2)), np.zeros(n, bool))
+    # Street poles (lamps / signs) on the pavement.
+    ps = np.arange(s_min, s_max, 1.0)[::1]
+    ps = ps[rng.random(len(ps)) < 1.0 / 18.0]
+    px_, py_, pth = _place(road, ps, np.full(len(ps), side * 6.6))
+    n = len(ps)
+    poles = Boxes(np.stack([px_, py_, np.full(n, 2.5)], -1), rot_z(pth),
+                  np.tile([0.09, 0.09, 2.5], (n, 1)), np.full(n, tex.pole),
+                  rng.uniform(0, 5, (n, 2)), np.zeros(n, bool))
+    # Parked cars in the parking lane.
+    cs, cur = [], s_min
+    while cur < s_max:
+        if rng.random() < 0.6:
+            cs.append(cur + rng.uniform(-0.3, 0.3))
+        cur += rng.uniform(5.5, 7.5)
+    cs_ = np.array(cs)
+    n = len(cs_)
+    cx, cy, cth = _place(road, cs_, side * rng.uniform(4.6, 4.9, n))
+    cth = cth + rng.normal(0, 0.03, n) + (np.pi if side > 0 else 0.0) * (rng.random(n) < 0.5)
+    parked = _car_boxes(cx, cy, cth, rng.choice(tex.paints, n), rng.choice(tex.glass, n),
+                        rng.uniform(0, 5, (n, 2)), False)
+    return [buildings, poles, parked]
+
+
+def _traffic(rng: np.random.Generator, ego_s: np.ndarray, ego_t: np.ndarray,
+             tex: _Textures) -> MovingCars:
+    """Moving cars: one or two ahead in the ego lane (kept >= 9 m ahead at all times) and
+    oncoming cars in the other lane, over the whole drive."""
     duration = max(float(ego_t[-1] - ego_t[0]), 1e-3)
     mean_v = float(ego_s[-1] - ego_s[0]) / duration
     s0, v, lane = [], [], []
@@ -516,19 +560,8 @@ def build_scene(rng: np.random.Generator, s_min: float, s_max: float, turns: lis
         v.append(-rng.uniform(7.0, 12.0))
         lane.append(1.75 + rng.uniform(-0.2, 0.2))
     n = len(s0)
-    movers = MovingCars(np.array(s0), np.array(v), np.array(lane), rng.choice(paints, n),
-                        rng.choice(glass, n), rng.uniform(0, 5, (n, 2)))
-    az = rng.uniform(-np.pi, np.pi)
-    sun = np.array([np.cos(0.6) * np.cos(az), np.cos(0.6) * np.sin(az), np.sin(0.6)])
-    if cars == "none":
-        movers = movers.select(np.zeros(n, bool))
-    elif cars == "many":
-        if car_rng is None:
-            raise ValueError('cars="many" needs car_rng')
-        movers = _platoons(car_rng, movers, paints, glass)
-    elif cars != "default":
-        raise ValueError(f"cars: expected one of {CAR_MODES}, got {cars!r}")
-    return Scene(road, static, movers, bank, ground_tex, sky_tex, sun)
+    return MovingCars(np.array(s0), np.array(v), np.array(lane), rng.choice(tex.paints, n),
+                      rng.choice(tex.glass, n), rng.uniform(0, 5, (n, 2)))
 
 
 def _platoons(rng: np.random.Generator, cars: MovingCars, paints: list[int],
@@ -555,267 +588,3 @@ def _platoons(rng: np.random.Generator, cars: MovingCars, paints: list[int],
                        rng.choice(glass, m), rng.uniform(0, 5, (m, 2)))
     return MovingCars(*(np.concatenate([getattr(cars, f), getattr(extra, f)])
                         for f in MovingCars.FIELDS))
-
-
-# ---------------------------------------------------------------------------------------------
-# ray casting
-# ---------------------------------------------------------------------------------------------
-
-_EPS = np.float32(1e-9)
-
-
-def _slab(o: np.ndarray, d: list[np.ndarray], half: np.ndarray) -> np.ndarray:
-    """Entry parameter of rays ``o + t d`` (box frame) into an axis-aligned box; inf if none.
-
-    Rays starting inside a box do not hit it (the camera is never inside geometry)."""
-    tn = tf = None
-    for k in range(3):
-        dk = d[k]
-        # A zero component would give 0 * inf = nan; nudging it keeps the slab test exact
-        # for every ray that is not parallel to within 1e-9.
-        inv = np.float32(1.0) / np.where(np.abs(dk) < _EPS, _EPS, dk)
-        a = (np.float32(-half[k] - o[k])) * inv
-        b = (np.float32(half[k] - o[k])) * inv
-        lo, hi = np.minimum(a, b), np.maximum(a, b)
-        tn = lo if tn is None else np.maximum(tn, lo)
-        tf = hi if tf is None else np.minimum(tf, hi)
-    return np.where((tn <= tf) & (tn > 1e-3), tn, np.float32(np.inf))
-
-
-def _box_corners(b: Boxes) -> np.ndarray:
-    signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
-    return b.centre[:, None, :] + np.einsum("nij,nkj->nki", b.rot, signs[None] * b.half[:, None])
-
-
-def _surface(scene: Scene, boxes: Boxes, ids: np.ndarray, p: np.ndarray, dirs: np.ndarray,
-             dist: np.ndarray, pix_angle: float, s_hint: float) -> tuple[np.ndarray, np.ndarray]:
-    """Albedo (n, 3) and Lambert factor n.L (n,) of ground (id -1) and box (id >= 0) hits.
-
-    ``p`` (n, 3) are float32 world points, ``dirs`` unit ray directions, ``dist`` the range; the
-    texture footprint is ``dist * pix_angle / |cos(incidence)|`` with the obliquity capped at 3
-    (isotropic mip-mapping would blur grazing road texture away entirely otherwise)."""
-    n = len(ids)
-    # Work in id-sorted order, where every surface is one contiguous slice (views, no scatter).
-    order = np.argsort(ids.astype(np.int16), kind="stable")
-    ks = ids[order]
-    p, dirs = p[order], dirs[order]
-    tex = np.empty(n, np.int64)
-    u = np.empty(n, np.float32)
-    v = np.empty(n, np.float32)
-    cos = np.empty(n, np.float32)
-    ndl = np.empty(n, np.float32)
-    cuts = np.concatenate([[0], np.flatnonzero(np.diff(ks)) + 1, [n]])
-    sun = scene.sun.astype(np.float32)
-    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
-        sl = slice(int(a), int(b))
-        k = int(ks[a])
-        if k == -1:   # ground: texture in road coordinates
-            s, d = scene.road.curvilinear(p[sl, 0], p[sl, 1], s_hint)
-            tex[sl] = scene.ground_tex
-            u[sl] = s
-            v[sl] = np.float32(12.8) - d
-            cos[sl] = np.abs(dirs[sl, 2])
-            ndl[sl] = sun[2]
-            continue
-        R = boxes.rot[k].astype(np.float32)
-        half = boxes.half[k].astype(np.float32)
-        loc = (p[sl] - boxes.centre[k].astype(np.float32)) @ R
-        axis = np.argmax(np.abs(loc) / half, axis=1)
-        r = np.arange(b - a)
-        sign = np.sign(loc[r, axis])
-        normal = R.T[axis] * sign[:, None]
-        # Face coordinates (m): along / across for the sides, height measured from the ground
-        # so that the bottom row of a facade tile sits on the street.
-        uu = np.where(axis == 0, loc[:, 1] + half[1], loc[:, 0] + half[0])
-        hgt = loc[:, 2] + np.float32(boxes.centre[k, 2])
-        vv = np.where(axis == 2, loc[:, 1] + half[1] + np.float32(boxes.tex_off[k, 1]), -hgt)
-        tex[sl] = boxes.tex[k]
-        u[sl] = uu + np.float32(boxes.tex_off[k, 0])
-        v[sl] = vv
-        cos[sl] = np.abs(np.einsum("ni,ni->n", normal, dirs[sl]))
-        ndl[sl] = normal @ sun
-    foot = dist[order] * np.float32(pix_angle) / np.maximum(cos, np.float32(1 / 3))
-    albedo = np.empty((n, 3), np.float32)
-    albedo[order] = scene.bank.sample(tex, u, v, foot)
-    lam = np.empty(n, np.float32)
-    lam[order] = np.maximum(ndl, 0.0)
-    return albedo, lam
-
-
-AMBIENT, DIFFUSE = 0.55, 0.6
-NEAR = 0.05
-_EDGES = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
-
-
-def render_view(scene: Scene, t: float, T_w_c: np.ndarray, K: np.ndarray, H: int, W: int,
-                s_hint: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Render a pinhole view (x right, y down, z forward) at time ``t``.
-
-    Returns radiance (H, W, 3) float32, depth (H, W) float32 = camera z of the first hit (0 for
-    sky) and a bool mask of pixels that see a moving car."""
-    R = T_w_c[:3, :3].astype(np.float32)
-    o = T_w_c[:3, 3]
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    xn = ((np.arange(W) - cx) / fx).astype(np.float32)
-    yn = ((np.arange(H) - cy) / fy).astype(np.float32)
-    # Ray directions with camera z = 1, so the ray parameter is the depth z.
-    dw = [R[k, 0] * xn[None, :] + (R[k, 1] * yn[:, None] + R[k, 2]) for k in range(3)]
-    with np.errstate(divide="ignore"):
-        tg = np.where(dw[2] < -1e-6, np.float32(-o[2]) / dw[2], np.float32(np.inf))
-    zbuf = tg.astype(np.float32)
-    ids = np.where(np.isfinite(zbuf), -1, -2).astype(np.int32)
-
-    boxes = scene.boxes_at(t)
-    pc_all = (_box_corners(boxes) - o) @ T_w_c[:3, :3]       # (n, 8, 3) camera frame
-    zc = pc_all[..., 2]
-    zmin, zmax = zc.min(1), zc.max(1)
-    cand = np.flatnonzero((zmax > NEAR) & (zmin < 220.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uu = fx * pc_all[..., 0] / zc + cx
-        vv = fy * pc_all[..., 1] / zc + cy
-    # Front to back, so that a box hidden behind nearer geometry is skipped (occlusion test
-    # below); boxes straddling the near plane come first.
-    for i in cand[np.argsort(zmin[cand], kind="stable")]:
-        if zmin[i] >= NEAR:
-            u, v = uu[i], vv[i]
-        else:   # clip the box against the near plane for a tight screen rectangle
-            pc, z = pc_all[i], zc[i]
-            q = [pc[z >= NEAR]]
-            for a, b in _EDGES:
-                if (z[a] < NEAR) != (z[b] < NEAR):
-                    q.append((pc[a] + (NEAR - z[a]) / (z[b] - z[a]) * (pc[b] - pc[a]))[None])
-            q = np.concatenate(q)
-            u, v = fx * q[:, 0] / q[:, 2] + cx, fy * q[:, 1] / q[:, 2] + cy
-        x0, x1 = max(0, int(np.floor(u.min()))), min(W, int(np.ceil(u.max())) + 1)
-        y0, y1 = max(0, int(np.floor(v.min()))), min(H, int(np.ceil(v.max())) + 1)
-        if x0 >= x1 or y0 >= y1:
-            continue
-        sub = zbuf[y0:y1, x0:x1]
-        if sub.max() < zmin[i]:   # every pixel already sees something nearer than the box
-            continue
-        Rb = boxes.rot[i]
-        M = (Rb.T @ T_w_c[:3, :3]).astype(np.float32)
-        ol = Rb.T @ (o - boxes.centre[i])
-        dl = [M[k, 0] * xn[None, x0:x1] + (M[k, 1] * yn[y0:y1, None] + M[k, 2]) for k in range(3)]
-        th = _slab(ol, dl, boxes.half[i])
-        upd = th < sub
-        sub[upd] = th[upd]
-        ids[y0:y1, x0:x1][upd] = i
-
-    radiance = np.empty((H, W, 3), np.float32)
-    flat = ids.ravel()
-    dirs = np.stack([d.ravel() for d in dw], 1)
-    hit = np.flatnonzero(flat >= -1)
-    zf = zbuf.ravel()
-    dh = dirs[hit]
-    norm = np.sqrt(np.einsum("ni,ni->n", dh, dh))
-    p = o.astype(np.float32) + dh * zf[hit, None]
-    alb, ndl = _surface(scene, boxes, flat[hit], p, dh / norm[:, None], zf[hit] * norm,
-                        1.0 / fx, s_hint)
-    rad = radiance.reshape(-1, 3)
-    rad[hit] = alb * (AMBIENT + DIFFUSE * ndl)[:, None]
-    sky = np.flatnonzero(flat == -2)
-    if len(sky):
-        us = dirs[sky]
-        us = us / np.linalg.norm(us, axis=1, keepdims=True)
-        az = np.arctan2(us[:, 1], us[:, 0]) + np.float32(np.pi)
-        el = np.arcsin(np.clip(us[:, 2], -1, 1))
-        rad[sky] = 1.15 * scene.bank.sample(np.full(len(sky), scene.sky_tex),
-                                            az.astype(np.float32), (1.37 - el).astype(np.float32),
-                                            np.full(len(sky), 1.0 / fx, np.float32))
-    depth = np.where(ids >= -1, zbuf, 0.0).astype(np.float32)
-    moving = np.zeros(H * W, bool)
-    mb = flat >= 0
-    moving[mb] = boxes.moving[flat[mb]]
-    return radiance, depth, moving.reshape(H, W)
-
-
-def cast_lidar(scene: Scene, t: float, T_w_v: np.ndarray, elevation: np.ndarray,
-               n_azimuth: int, max_range: float, s_hint: float) -> np.ndarray:
-    """Simulate a spinning multi-beam LiDAR: returns (n, 4) float32 rows (x, y, z, reflectance)
-    in the sensor frame (x forward, y left, z up), one return per beam and azimuth step."""
-    Rv = T_w_v[:3, :3]
-    o = T_w_v[:3, 3]
-    az = -np.pi + (np.arange(n_azimuth) + 0.5) * (2 * np.pi / n_azimuth)
-    ce, se = np.cos(elevation)[:, None], np.sin(elevation)[:, None]
-    ca, sa = np.cos(az)[None, :], np.sin(az)[None, :]
-    dv = [(ce * ca).astype(np.float32), (ce * sa).astype(np.float32),
-          (se * np.ones_like(ca)).astype(np.float32)]
-    R32 = Rv.astype(np.float32)
-    dw = [R32[k, 0] * dv[0] + R32[k, 1] * dv[1] + R32[k, 2] * dv[2] for k in range(3)]
-    with np.errstate(divide="ignore"):
-        zbuf = np.where(dw[2] < -1e-6, np.float32(-o[2]) / dw[2], np.float32(np.inf))
-    zbuf = zbuf.astype(np.float32)
-    ids = np.where(np.isfinite(zbuf), -1, -2).astype(np.int32)
-    boxes = scene.boxes_at(t)
-    corners = _box_corners(boxes)
-    rel = boxes.centre - o
-    radius = np.linalg.norm(boxes.half, axis=1)
-    cand = np.nonzero(np.linalg.norm(rel, axis=1) - radius < max_range)[0]
-    step = 2 * np.pi / n_azimuth
-    pv_all = (corners - o) @ Rv                             # (n, 8, 3) sensor frame
-    rng_min = np.maximum(np.linalg.norm(rel, axis=1) - radius, 0.0)
-    el_desc = np.all(np.diff(elevation) <= 0)
-    for i in cand[np.argsort(rng_min[cand], kind="stable")]:
-        pv = pv_all[i]
-        cv_ = (boxes.centre[i] - o) @ Rv
-        rows = slice(None)
-        if np.hypot(cv_[0], cv_[1]) <= np.hypot(boxes.half[i, 0], boxes.half[i, 1]) + 0.1:
-            cols = slice(None)
-        else:
-            a_c = np.arctan2(cv_[1], cv_[0])
-            da = np.angle(np.exp(1j * (np.arctan2(pv[:, 1], pv[:, 0]) - a_c)))
-            j0 = int(np.floor((a_c + da.min() + np.pi) / step)) - 1
-            j1 = int(np.ceil((a_c + da.max() + np.pi) / step)) + 1
-            cols = np.arange(j0, j1 + 1) % n_azimuth
-            if el_desc:
-                # Beams whose elevation can meet the box: its sensor-frame z range (linear, so
-                # bounded by the corners) over its horizontal distance range (not attained at
-                # corners in general, so bounded through the centre and the footprint radius).
-                hc = np.hypot(cv_[0], cv_[1])
-                rxy = np.hypot(boxes.half[i, 0], boxes.half[i, 1])
-                dmin, dmax = max(hc - rxy, 0.1), hc + rxy
-                zlo, zhi = pv[:, 2].min(), pv[:, 2].max()
-                el_hi = np.arctan2(zhi, dmin if zhi > 0 else dmax)
-                el_lo = np.arctan2(zlo, dmin if zlo < 0 else dmax)
-                r0 = np.searchsorted(-elevation, -el_hi - 1e-3)
-                r1 = np.searchsorted(-elevation, -el_lo + 1e-3)
-                if r0 >= r1:
-                    continue
-                rows = slice(r0, r1)
-        sub = zbuf[rows][:, cols]
-        if sub.size == 0 or sub.max() < rng_min[i]:
-            continue
-        Rb = boxes.rot[i]
-        M = (Rb.T @ Rv).astype(np.float32)
-        ol = Rb.T @ (o - boxes.centre[i])
-        d0, d1, d2 = dv[0][rows][:, cols], dv[1][rows][:, cols], dv[2][rows][:, cols]
-        dl = [M[k, 0] * d0 + M[k, 1] * d1 + M[k, 2] * d2 for k in range(3)]
-        th = _slab(ol, dl, boxes.half[i])
-        ids_sub = ids[rows][:, cols]
-        upd = th < sub
-        sub[upd] = th[upd]
-        ids_sub[upd] = i
-        zbuf[rows, cols] = sub
-        ids[rows, cols] = ids_sub
-    ok = (ids >= -1) & (zbuf < max_range)
-    r = zbuf[ok]
-    pts_v = np.stack([d[ok] * r for d in dv], 1)
-    unit_w = np.stack([d[ok] for d in dw], 1)
-    p = (o + unit_w * r[:, None]).astype(np.float32)
-    alb, _ = _surface(scene, boxes, ids[ok], p, unit_w, r, 0.003, s_hint)
-    refl = np.clip(alb @ np.array([0.3, 0.5, 0.2], np.float32), 0, 1)
-    return np.concatenate([pts_v, refl[:, None]], 1).astype(np.float32)
-
-
-def camera_response(radiance: np.ndarray, gain: float, vignette: np.ndarray,
-                    noise: np.ndarray | None, shading: np.ndarray | None = None) -> np.ndarray:
-    """Exposure ``gain``, vignetting (H, W), an optional further multiplicative ``shading``
-    (H, W) (exposure ramps, light blobs), sensor noise, clipping -> uint8 (H, W, 3)."""
-    if shading is None:
-        img = radiance * (gain * vignette)[..., None]
-    else:
-        img = radiance * (gain * vignette * shading)[..., None]
-    if noise is not None:
-        img += noise
-    return (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
