@@ -29,7 +29,6 @@ error (a missing or malformed file, a checkpoint that does not load) is one line
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -44,6 +43,7 @@ from examples.kitti import formats
 from examples.kitti.checkpoint import load_checkpoint
 from examples.kitti.cli import add_common_flags, make_parser, progress_bar
 from examples.kitti.dataset import read_rgb
+from examples.kitti.dump import write_json
 from examples.kitti.errors import reported
 from geomloss.metrics.depth import METRICS, evaluate_depth
 
@@ -239,8 +239,7 @@ def evaluate(
             f"{ckpt['args']['config']}: abs_rel {r['abs_rel']:.3f}, a1 {r['a1']:.3f} (cap 80 m)",
         )
         results["plot"] = png
-        with open(os.path.join(out, "depth_metrics.json"), "w") as f:
-            json.dump(results, f, indent=2)
+        write_json(os.path.join(out, "depth_metrics.json"), results)
     if not quiet:
         print(format_table(results))
     return results

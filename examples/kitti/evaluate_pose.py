@@ -30,7 +30,6 @@ error (a missing or malformed file, a checkpoint that does not load) is one line
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -44,6 +43,7 @@ import torch
 from examples.kitti.checkpoint import load_checkpoint
 from examples.kitti.cli import add_common_flags, make_parser, progress_bar
 from examples.kitti.dataset import read_rgb
+from examples.kitti.dump import write_json
 from examples.kitti.errors import reported
 from examples.kitti.formats import read_odometry_poses
 from examples.kitti.pose_metrics import evaluate_sequence
@@ -173,8 +173,7 @@ def evaluate(
             r["plot"] = png
         results[name] = r
     if out:
-        with open(os.path.join(out, "pose_metrics.json"), "w") as f:
-            json.dump(results, f, indent=2)
+        write_json(os.path.join(out, "pose_metrics.json"), results)
     if not quiet:
         print(format_table(results))
     return results
