@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from examples.kitti import study
 
 
@@ -42,3 +44,22 @@ def test_train_report_has_trivial_rows(tmp_path: Path) -> None:
     assert "0.310 ± 0.008" in text  # mean ± population std over the three seeds
     assert "constant depth / straight-ahead motion" in text and "0.420" in text
     assert (tmp_path / "study_train.png").stat().st_size > 0
+
+
+def test_log_ticks_are_plain_numbers_inside_the_axis() -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    try:
+        ax.set_yscale("log")
+        for lo, hi, want in ((0.035, 0.16, ["0.04", "0.05", "0.07", "0.1", "0.15"]),
+                             (0.41, 0.43, ["0.41", "0.43"])):  # narrower than one step
+            ax.set_ylim(lo, hi)
+            study._log_ticks(ax)
+            assert [t.get_text() for t in ax.get_yticklabels()] == want
+            assert ax.get_ylim() == pytest.approx((lo, hi))
+    finally:
+        plt.close(fig)

@@ -44,7 +44,8 @@ import numpy as np
 
 from examples.kitti.cli import add_deprecated, make_parser
 
-__all__ = ["POSE_LEVELS", "TRAIN_LEVELS", "run_poses", "run_train", "report", "main"]
+__all__ = ["POSE_LEVELS", "TRAIN_LEVELS", "run_poses", "run_train", "report", "plot_poses",
+           "plot_train", "main"]
 
 # (knob, value) levels; level 0 of every knob is the clean data.
 POSE_LEVELS: list[tuple[str, Any]] = (
@@ -181,107 +182,202 @@ def _mean_std(values: Sequence[float]) -> str:
     return f"{v.mean():.3f} ± {v.std():.3f}" if len(v) > 1 else f"{v.mean():.3f}"
 
 
+def _level_label(knob: str, value: Any) -> str:
+    """A level as a plot's tick reads it: the clean data and the demo's data by name."""
+    if knob == "default":
+        return "default\n(the demo's data)"
+    if value in (0.0, "none"):
+        return f"clean\n({knob}={value})"
+    return _name(knob, value)
+
+
+def _log_ticks(ax: Any) -> None:
+    """Plain-number ticks (0.05, not 5×10⁻²) on a log axis, at 1-1.5-2-3-4-5-7 steps."""
+    from matplotlib.ticker import NullFormatter, NullLocator
+
+    lo, hi = ax.get_ylim()
+    decades = range(int(np.floor(np.log10(lo))), int(np.ceil(np.log10(hi))) + 1)
+    steps = [m * 10.0**e for e in decades for m in (1, 1.5, 2, 3, 4, 5, 7)]
+    ticks = [t for t in steps if lo <= t <= hi]
+    if len(ticks) < 2:  # a range narrower than one step: its two ends, to two digits
+        ticks = [float(f"{lo:.2g}"), float(f"{hi:.2g}")]
+    ax.yaxis.set_minor_locator(NullLocator())
+    ax.yaxis.set_minor_formatter(NullFormatter())
+    ax.set_yticks(ticks, [f"{t:g}" for t in ticks])
+    ax.set_ylim(lo, hi)
+
+
+def _offsets(n: int, width: float = 0.3) -> list[float]:
+    """x offsets that set ``n`` series' error bars side by side instead of over each other."""
+    return [0.0] * n if n < 2 else list(np.linspace(-width / 2, width / 2, n))
+
+
+def _poses_tables(cells: list[dict[str, Any]], summary: dict[str, Any]) -> list[str]:
+    """The network-free tables (markdown lines); fills ``summary["poses"]``."""
+    rows = list(dict.fromkeys(c["row"] for c in cells))
+    levels = list(dict.fromkeys((c["knob"], c["value"]) for c in cells))
+    seeds = sorted({c["seed"] for c in cells})
+    lines = [f"### Network-free: poses from a perturbed start, true depth "
+             f"({len(seeds)} seeds; error in degrees, mean ± std over seeds)", ""]
+    for metric, label in (("rotation_deg", "rotation error"),
+                          ("direction_deg", "translation-direction error")):
+        lines += [f"**{label} (°)**", "", "| level | " + " | ".join(rows) + " |",
+                  "|---|" + "---|" * len(rows)]
+        for lv in levels:
+            vals = []
+            for row in rows:
+                v = [c[metric] for c in cells if (c["knob"], c["value"]) == lv
+                     and c["row"] == row]
+                vals.append(_mean_std(v) if v else "–")
+                summary.setdefault("poses", {}).setdefault(_name(*lv), {})[
+                    f"{row}/{metric}"] = [float(np.mean(v)), float(np.std(v))] if v else None
+            lines.append(f"| {_name(*lv)} | " + " | ".join(vals) + " |")
+        lines.append("")
+    return lines
+
+
+def plot_poses(cells: list[dict[str, Any]], path: Path) -> Path:
+    """``study_poses.png``: each row's pose error against each knob, clean data at the left.
+
+    One column per knob, rotation error above and translation-direction error below; each row of
+    panels shares its (logarithmic) y axis so that the knobs compare at a glance, and the
+    ablation rows' error bars (± std over seeds) sit side by side.
+    """
+    import matplotlib.pyplot as plt
+
+    rows = list(dict.fromkeys(c["row"] for c in cells))
+    levels = list(dict.fromkeys((c["knob"], c["value"]) for c in cells))
+    seeds = sorted({c["seed"] for c in cells})
+    knobs = list(dict.fromkeys(k for k, _ in levels))
+    fig, axes = plt.subplots(2, len(knobs), figsize=(3.2 * len(knobs), 6.0), dpi=110,
+                             squeeze=False, sharey="row")
+    for j, knob in enumerate(knobs):
+        xs = [("exposure", 0.0)] + [lv for lv in levels if lv[0] == knob and lv[1] != 0.0]
+        xs = list(dict.fromkeys(xs))
+        ticks = [str(v) if k == knob else "0 (clean)" for k, v in xs]
+        for i, metric in enumerate(("rotation_deg", "direction_deg")):
+            ax = axes[i, j]
+            for row, dx in zip(rows, _offsets(len(rows)), strict=True):
+                m, sd = [], []
+                for lv in xs:
+                    v = [c[metric] for c in cells if (c["knob"], c["value"]) == lv
+                         and c["row"] == row]
+                    m.append(np.mean(v) if v else np.nan)
+                    sd.append(np.std(v) if v else np.nan)
+                ax.errorbar(np.arange(len(xs)) + dx, m, yerr=sd, marker="o", ms=3, capsize=2,
+                            lw=1.2, label=row)
+            ax.set_xticks(range(len(xs)), ticks, fontsize=7)
+            ax.set_xlim(-0.5, len(xs) - 0.5)
+            ax.set_yscale("log")
+            ax.grid(alpha=0.3, which="major")
+            if i == 0:
+                ax.set_title(knob, fontsize=9)
+            else:
+                ax.set_xlabel(f"{knob} level", fontsize=8)
+    axes[0, 0].set_ylabel("rotation error [°]", fontsize=8)
+    axes[1, 0].set_ylabel("translation-direction error [°]", fontsize=8)
+    for ax in axes[:, 0]:
+        _log_ticks(ax)
+    # The layout first, then the title and the shared legend in the space it leaves at the top.
+    fig.tight_layout(rect=(0, 0, 1, 0.87))
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=len(rows), fontsize=8,
+               bbox_to_anchor=(0.5, 0.955), title="ablation row", title_fontsize=8)
+    fig.suptitle(f"Poses from a perturbed start with the true depth (no network): error against "
+                 f"each inconsistency knob, mean ± std over {len(seeds)} seeds", fontsize=10)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+_TRIVIAL_KEY = {"abs_rel": ("depth", "abs_rel"), "a1": ("depth", "a1"),
+                "ate3": ("pose", "ate3_mean"), "ate5": ("pose", "ate5_mean")}
+
+
+def _train_tables(cells: list[dict[str, Any]], summary: dict[str, Any]) -> list[str]:
+    """The trained networks' table (markdown lines); fills ``summary["train"]``."""
+    levels = list(dict.fromkeys((c["knob"], c["value"]) for c in cells))
+    rows = list(cells[0]["rows"])
+    seeds = sorted({c["seed"] for c in cells})
+    lines = [f"### Networks trained by the demo ({len(seeds)} seeds per level, "
+             f"mean ± std over seeds)", "",
+             "| level | metric | " + " | ".join(rows) + " | constant depth / "
+             "straight-ahead motion |", "|---|---|" + "---|" * (len(rows) + 1)]
+    for lv in levels:
+        sel = [c for c in cells if (c["knob"], c["value"]) == lv]
+        for metric in ("abs_rel", "a1", "ate3", "ate5"):
+            vals = [_mean_std([c["rows"][r][metric] for c in sel]) for r in rows]
+            a, b = _TRIVIAL_KEY[metric]
+            triv = _mean_std([_trivial(c, a, b) for c in sel])
+            lines.append(f"| {_name(*lv)} | {metric} | " + " | ".join(vals) + f" | {triv} |")
+            summary.setdefault("train", {}).setdefault(_name(*lv), {})[metric] = {
+                r: [float(np.mean([c["rows"][r][metric] for c in sel])),
+                    float(np.std([c["rows"][r][metric] for c in sel]))] for r in rows}
+    lines.append("")
+    return lines
+
+
+def plot_train(cells: list[dict[str, Any]], path: Path) -> Path:
+    """``study_train.png``: the trained rows' depth abs_rel and 3-frame ATE at each level.
+
+    Each row is drawn with its ± std over seeds (the tick says how many seeds a level has),
+    beside the trivial row of the same data (dashed: a constant depth map, constant
+    straight-ahead motion), which a row must beat to have learned anything.
+    """
+    import matplotlib.pyplot as plt
+
+    levels = list(dict.fromkeys((c["knob"], c["value"]) for c in cells))
+    rows = list(cells[0]["rows"])
+    per_level = [[c for c in cells if (c["knob"], c["value"]) == lv] for lv in levels]
+    x = np.arange(len(levels))
+    fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.8), dpi=110)
+    panels = (("abs_rel", "depth abs_rel ↓ (cap 80 m)", "abs_rel", "constant depth map"),
+              ("ate3", "3-frame snippet ATE ↓ (sequence 09)", "ATE [m]",
+               "straight-ahead motion"))
+    for ax, (metric, title, ylabel, _) in zip(axes, panels, strict=True):
+        for r, dx in zip(rows, _offsets(len(rows), 0.15), strict=True):
+            m = [np.mean([c["rows"][r][metric] for c in sel]) for sel in per_level]
+            sd = [np.std([c["rows"][r][metric] for c in sel]) for sel in per_level]
+            ax.errorbar(x + dx, m, yerr=sd, marker="o", capsize=3,
+                        label="mask (full objective)" if r == "mask" else r)
+        a, b = _TRIVIAL_KEY[metric]
+        ax.plot(x, [np.mean([_trivial(c, a, b) for c in sel]) for sel in per_level], "k--",
+                label="trivial row: " + " / ".join(p[3] for p in panels))
+        ax.set_xticks(x, [f"{_level_label(*lv)}\n{len({c['seed'] for c in sel})} seeds"
+                          for lv, sel in zip(levels, per_level, strict=True)], fontsize=7)
+        ax.set_xlim(-0.4, len(levels) - 0.6)
+        ax.set_title(title, fontsize=9)
+        ax.set_ylabel(ylabel, fontsize=8)
+        ax.grid(alpha=0.3)
+    # The layout first, then one legend for both panels below them and the title above.
+    fig.tight_layout(rect=(0, 0.09, 1, 0.93))
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(handles), fontsize=8,
+               bbox_to_anchor=(0.5, 0.0))
+    fig.suptitle("Networks trained by the demo: mean ± std over seeds", fontsize=10)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def report(out: Path) -> str:
     """Tables (mean ± std over seeds) and plots of whatever cells exist."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     lines: list[str] = []
-    n_poses = 0
     summary: dict[str, Any] = {}
     poses_path, train_path = out / "poses.json", out / "train.json"
     if poses_path.exists():
         cells = list(json.loads(poses_path.read_text()).values())
-        rows = list(dict.fromkeys(c["row"] for c in cells))
-        levels = list(dict.fromkeys((c["knob"], c["value"]) for c in cells))
-        seeds = sorted({c["seed"] for c in cells})
-        lines += [f"### Network-free: poses from a perturbed start, true depth "
-                  f"({len(seeds)} seeds; error in degrees, mean ± std over seeds)", ""]
-        for metric, label in (("rotation_deg", "rotation error"),
-                              ("direction_deg", "translation-direction error")):
-            lines += [f"**{label} (°)**", "", "| level | " + " | ".join(rows) + " |",
-                      "|---|" + "---|" * len(rows)]
-            for lv in levels:
-                vals = []
-                for row in rows:
-                    v = [c[metric] for c in cells if (c["knob"], c["value"]) == lv
-                         and c["row"] == row]
-                    vals.append(_mean_std(v) if v else "–")
-                    summary.setdefault("poses", {}).setdefault(_name(*lv), {})[
-                        f"{row}/{metric}"] = [float(np.mean(v)), float(np.std(v))] if v else None
-                lines.append(f"| {_name(*lv)} | " + " | ".join(vals) + " |")
-            lines.append("")
-        knobs = list(dict.fromkeys(k for k, _ in levels))
-        fig, axes = plt.subplots(2, len(knobs), figsize=(3.2 * len(knobs), 5.6), dpi=110,
-                                 squeeze=False)
-        for j, knob in enumerate(knobs):
-            xs = [("exposure", 0.0)] + [lv for lv in levels if lv[0] == knob and lv[1] != 0.0]
-            xs = list(dict.fromkeys(xs))
-            ticks = [str(v) if k == knob else "0 (clean)" for k, v in xs]
-            for i, metric in enumerate(("rotation_deg", "direction_deg")):
-                ax = axes[i, j]
-                for row in rows:
-                    m, sd = [], []
-                    for lv in xs:
-                        v = [c[metric] for c in cells if (c["knob"], c["value"]) == lv
-                             and c["row"] == row]
-                        m.append(np.mean(v) if v else np.nan)
-                        sd.append(np.std(v) if v else np.nan)
-                    ax.errorbar(range(len(xs)), m, yerr=sd, marker="o", ms=3, capsize=2,
-                                label=row)
-                ax.set_xticks(range(len(xs)), ticks, fontsize=7)
-                ax.set_title(f"{knob}: {'rotation' if i == 0 else 'direction'} error (°)",
-                             fontsize=8)
-                ax.set_yscale("log")
-        axes[0, 0].legend(fontsize=6)
-        fig.tight_layout()
-        fig.savefig(out / "study_poses.png")
-        plt.close(fig)
+        lines += _poses_tables(cells, summary)
+        plot_poses(cells, out / "study_poses.png")
         (out / "study_poses.md").write_text("\n".join(lines[2:]) + "\n")
     n_poses = len(lines)
     if train_path.exists():
         cells = list(json.loads(train_path.read_text()).values())
-        levels = list(dict.fromkeys((c["knob"], c["value"]) for c in cells))
-        rows = list(cells[0]["rows"])
-        seeds = sorted({c["seed"] for c in cells})
-        lines += [f"### Networks trained by the demo ({len(seeds)} seeds per level, "
-                  f"mean ± std over seeds)", "",
-                  "| level | metric | " + " | ".join(rows) + " | constant depth / "
-                  "straight-ahead motion |", "|---|---|" + "---|" * (len(rows) + 1)]
-        trivial_key = {"abs_rel": ("depth", "abs_rel"), "a1": ("depth", "a1"),
-                       "ate3": ("pose", "ate3_mean"), "ate5": ("pose", "ate5_mean")}
-        for lv in levels:
-            sel = [c for c in cells if (c["knob"], c["value"]) == lv]
-            for metric in ("abs_rel", "a1", "ate3", "ate5"):
-                vals = [_mean_std([c["rows"][r][metric] for c in sel]) for r in rows]
-                a, b = trivial_key[metric]
-                triv = _mean_std([_trivial(c, a, b) for c in sel])
-                lines.append(f"| {_name(*lv)} | {metric} | " + " | ".join(vals) + f" | {triv} |")
-                summary.setdefault("train", {}).setdefault(_name(*lv), {})[metric] = {
-                    r: [float(np.mean([c["rows"][r][metric] for c in sel])),
-                        float(np.std([c["rows"][r][metric] for c in sel]))] for r in rows}
-        lines.append("")
-        fig, axes = plt.subplots(1, 2, figsize=(8, 3.2), dpi=110)
-        for ax, metric in zip(axes, ("abs_rel", "ate3"), strict=True):
-            for r in rows:
-                m = [np.mean([c["rows"][r][metric] for c in cells
-                              if (c["knob"], c["value"]) == lv]) for lv in levels]
-                sd = [np.std([c["rows"][r][metric] for c in cells
-                              if (c["knob"], c["value"]) == lv]) for lv in levels]
-                ax.errorbar(range(len(levels)), m, yerr=sd, marker="o", capsize=3, label=r)
-            a, b = trivial_key[metric]
-            ax.plot(range(len(levels)), [np.mean([_trivial(c, a, b) for c in cells
-                                                  if (c["knob"], c["value"]) == lv])
-                                         for lv in levels], "k--", label="trivial")
-            ax.set_xticks(range(len(levels)), [_name(*lv) for lv in levels], fontsize=7)
-            ax.set_title(f"depth {metric}" if metric == "abs_rel" else "3-frame snippet ATE (m)",
-                         fontsize=9)
-            ax.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(out / "study_train.png")
-        plt.close(fig)
+        lines += _train_tables(cells, summary)
+        plot_train(cells, out / "study_train.png")
         (out / "study_train.md").write_text("\n".join(lines[n_poses + 2:]) + "\n")
     text = "\n".join(lines)
     (out / "study.md").write_text(text + "\n")
