@@ -36,6 +36,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,8 @@ from examples.kitti import evaluate_depth as ed
 from examples.kitti import evaluate_pose as ep
 from examples.kitti.cli import add_deprecated, make_parser
 
-__all__ = ["main"]
+__all__ = ["PlotInputs", "depth_ticks", "main", "plot_depth", "plot_training",
+           "plot_trajectory"]
 
 LABELS = {"baseline": "baseline", "mask": "full objective"}
 
@@ -208,14 +210,30 @@ def _table(results: dict[str, dict], configs: Sequence[str], trivial: dict[str, 
     return "\n".join(lines)
 
 
-def _plots(args: argparse.Namespace, data: dict[str, Path], runs: dict[str, Path],
-           results: dict[str, dict], out: Path) -> list[Path]:
-    import cv2
-    import matplotlib
-    import torch
+# Run colours, in the order of --config (the ground truth is always dark grey).
+COLORS = ("tab:orange", "tab:blue", "tab:green", "tab:red", "tab:purple", "tab:brown")
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+@dataclass
+class PlotInputs:
+    """What the demo's plots show, gathered once from the runs' checkpoints.
+
+    ``images`` are the test frames at the network size (``(h, w, 3)`` in ``[0, 1]``), ``gts``
+    their ground-truth depths in metres (0 where there is none, e.g. the sky), ``preds`` each
+    run's predicted depths (one list per run, in the images' order) and ``trajectories`` each
+    run's sequence-09 trajectory (``"gt"`` and the Sim(3)-``"aligned"`` estimate, ``(N, 3)``
+    camera centres in metres).
+    """
+
+    images: list[np.ndarray]
+    gts: list[np.ndarray]
+    preds: dict[str, list[np.ndarray]]
+    trajectories: dict[str, dict[str, np.ndarray]]
+
+
+def _plot_inputs(data: dict[str, Path], runs: dict[str, Path]) -> PlotInputs:
+    """Depth predictions on three test frames (first, middle, last) and each run's trajectory."""
+    import torch
 
     from examples.kitti.checkpoint import load_checkpoint
 
@@ -225,70 +243,127 @@ def _plots(args: argparse.Namespace, data: dict[str, Path], runs: dict[str, Path
     picks = [entries[i] for i in sorted({0, n // 2, n - 1})]
     paths = [data["raw"] / d / f"image_{c}" / "data" / f"{f}.png" for d, f, c in picks]
     gts = [ed.ground_truth(data["raw"], d, f, c, "dense", data["gt"]) for d, f, c in picks]
+    frames = sorted((data["odometry"] / "sequences" / "09" / "image_2").glob("*.png"))
+    T_w = ep.read_odometry_poses(data["odometry"] / "poses" / "09.txt")[: len(frames)]
     preds, traj = {}, {}
+    images: list[np.ndarray] = []
     for c in runs:
         model, ckpt = load_checkpoint(str(runs[c] / "checkpoint.pt"), dev)
         size = tuple(ckpt["image_size"])
         preds[c], images, _ = ed.predict_depths(model, paths, size, dev)
-        seq = data["odometry"] / "sequences" / "09" / "image_2"
-        frames = sorted(seq.glob("*.png"))
-        T_w = ep.read_odometry_poses(data["odometry"] / "poses" / "09.txt")[: len(frames)]
         T_12, T_32, _ = ep.predict_sequence(model, frames, size, dev)
         traj[c] = ep.evaluate_sequence(T_12, T_32, T_w)["_trajectory"]
-    written = []
+    return PlotInputs(images=images, gts=gts, preds=preds, trajectories=traj)
 
-    # Depth: image | one column per run | ground truth, inverse depth on the GT's scale.
-    h, w = images[0].shape[:2]
-    cols = 2 + len(runs)
-    fig, axes = plt.subplots(len(paths), cols, figsize=(cols * 3.0, len(paths) * 3.0 * h / w + 0.7),
+
+def depth_ticks(lo: float, hi: float) -> list[float]:
+    """Round depths in metres between ``lo`` and ``hi`` for a colourbar (ends included)."""
+    nice = [v for v in (1, 2, 3, 5, 10, 20, 30, 50, 80, 100, 200) if lo * 1.15 < v < hi / 1.15]
+    return [lo, *nice, hi]
+
+
+def plot_depth(inputs: PlotInputs, results: dict[str, dict], path: Path) -> Path:
+    """``demo_depth.png``: test image | each run's depth | ground truth, one row per frame.
+
+    Every map is drawn as inverse depth on one logarithmic colour scale shared by the whole
+    figure and spanning the ground truth's range (nearest to farthest point), so that near
+    road and far façades both keep their contrast and a colour means the same distance in every
+    panel; the colourbar is labelled in metres of depth. Predictions are median-scaled to the
+    ground truth per image, as the evaluation scores them; pixels without ground truth (the
+    sky) are light blue in the ground-truth column.
+    """
+    import cv2
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
+
+    runs = list(inputs.preds)
+    h, w = inputs.images[0].shape[:2]
+    gts = [cv2.resize(g, (w, h), interpolation=cv2.INTER_NEAREST) for g in inputs.gts]
+    known = np.concatenate([g[g > 0] for g in gts])
+    near, far = float(known.min()), float(known.max())
+    norm = LogNorm(vmin=1.0 / far, vmax=1.0 / near)
+    cmap = plt.get_cmap("magma").with_extremes(bad=(0.62, 0.80, 0.95))
+    rows, cols = len(gts), 2 + len(runs)
+    fig, axes = plt.subplots(rows, cols, figsize=(cols * 3.0 + 0.9, rows * 3.0 * h / w + 0.8),
                              dpi=120, squeeze=False)
-    for i in range(len(paths)):
-        gt = cv2.resize(gts[i], (w, h), interpolation=cv2.INTER_NEAREST)
+    for i, gt in enumerate(gts):
         valid = gt > 0
-        vmax = np.percentile(1.0 / gt[valid], 95)
-        axes[i, 0].imshow(np.clip(images[i], 0, 1))
+        axes[i, 0].imshow(np.clip(inputs.images[i], 0, 1))
         for j, c in enumerate(runs, start=1):
-            p = preds[c][i]
+            p = inputs.preds[c][i]
             p = p * np.median(gt[valid]) / np.median(p[valid])  # median scaling, as evaluated
-            axes[i, j].imshow(1.0 / np.maximum(p, 1e-3), cmap="magma", vmin=0, vmax=vmax)
-        axes[i, -1].imshow(np.where(valid, 1.0 / np.maximum(gt, 1e-3), np.nan), cmap="magma",
-                           vmin=0, vmax=vmax, interpolation="nearest")
+            axes[i, j].imshow(1.0 / np.maximum(p, 1e-3), cmap=cmap, norm=norm)
+        im = axes[i, -1].imshow(np.where(valid, 1.0 / np.maximum(gt, 1e-3), np.nan), cmap=cmap,
+                                norm=norm, interpolation="nearest")
     titles = ["test image"] + [
         f"{LABELS.get(c, c)} (abs_rel {results[c]['depth']['cap 80 m']['abs_rel']:.3f})"
-        for c in runs] + ["ground truth (sky: none)"]
+        for c in runs] + ["ground truth (light blue: none, the sky)"]
     for j, t in enumerate(titles):
         axes[0, j].set_title(t, fontsize=8)
     for a in axes.ravel():
         a.set_xticks([])
         a.set_yticks([])
-    fig.suptitle("inverse depth, median-scaled to the ground truth", fontsize=9)
-    fig.tight_layout()
-    written.append(out / "demo_depth.png")
-    fig.savefig(written[-1])
+    fig.suptitle("depth, median-scaled to the ground truth per image (one colour scale, "
+                 "logarithmic in 1/depth)", fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1 - 0.7 / fig.get_figwidth(), 1))
+    cax = fig.add_axes((1 - 0.6 / fig.get_figwidth(), 0.08, 0.12 / fig.get_figwidth(), 0.8))
+    bar = fig.colorbar(im, cax=cax, extend="both")
+    ticks = depth_ticks(near, far)
+    bar.set_ticks([1.0 / d for d in ticks], labels=[f"{d:.3g}" for d in ticks], fontsize=7)
+    bar.minorticks_off()
+    bar.set_label("depth [m]", fontsize=8)
+    fig.savefig(path)
     plt.close(fig)
+    return path
 
-    # Trajectory: top view of sequence 09, each estimate Sim(3)-aligned to the ground truth.
+
+def plot_trajectory(trajectories: dict[str, dict[str, np.ndarray]], results: dict[str, dict],
+                    path: Path) -> Path:
+    """``demo_trajectory.png``: top view of sequence 09, every run Sim(3)-aligned to the truth.
+
+    The ground truth is drawn last, thin and with a white halo, so that it stays visible where an
+    estimate lies on it; the x axis is stretched (the drive is long and narrow), as its label
+    says.
+    """
+    import matplotlib.patheffects as pe
+    import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(5.5, 5.0), dpi=120)
-    any_traj = next(iter(traj.values()))
-    ax.plot(any_traj["gt"][:, 0], any_traj["gt"][:, 2], color="0.2", lw=2.0, label="ground truth")
-    for c, color in zip(runs, ("tab:orange", "tab:blue", "tab:green"), strict=False):
-        a = traj[c]["aligned"]
+    for c, color in zip(trajectories, COLORS, strict=False):
+        a = trajectories[c]["aligned"]
         med = results[c]["pose"]["ape"]["median"]
-        ax.plot(a[:, 0], a[:, 2], "o-", ms=2.5, lw=1.0, color=color,
+        ax.plot(a[:, 0], a[:, 2], "o-", ms=2.5, lw=1.0, color=color, zorder=2,
                 label=f"{LABELS.get(c, c)} (APE median {med:.2f} m)")
-    ax.set_xlabel("x [m] (stretched: lateral errors are small)")
+    gt = next(iter(trajectories.values()))["gt"]
+    ax.plot(gt[:, 0], gt[:, 2], color="0.15", lw=1.6, zorder=3, label="ground truth",
+            path_effects=[pe.Stroke(linewidth=3.5, foreground="white"), pe.Normal()])
+    ax.plot(gt[0, 0], gt[0, 2], "ko", ms=5, zorder=4, label="start")
+    ax.set_xlabel("x [m] (lateral; stretched: lateral errors are small)")
     ax.set_ylabel("z [m] (forward)")
+    ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title("sequence 09 (synthetic), chained 3-view poses, Sim(3)-aligned", fontsize=9)
     fig.tight_layout()
-    written.append(out / "demo_trajectory.png")
-    fig.savefig(written[-1])
+    fig.savefig(path)
     plt.close(fig)
+    return path
 
-    # Training curves: the photometric + SSIM part (comparable across runs) and the total.
-    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.3), dpi=120)
-    for c, color in zip(runs, ("tab:orange", "tab:blue", "tab:green"), strict=False):
-        hist = _history(runs[c])
+
+def plot_training(histories: dict[str, list[dict]], path: Path) -> Path:
+    """``demo_training.png``: the photometric part and the total loss of every run.
+
+    Faint lines are the per-step values, solid ones their running mean over a twentieth of the
+    run; a dotted vertical line marks where a run's composite mask switches on. The photometric
+    part compares across runs until then (afterwards it averages only the selected pixels);
+    the totals never do (each run sums its own terms).
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.5), dpi=120)
+    switched = False
+    for c, color in zip(histories, COLORS, strict=False):
+        hist = histories[c]
         steps = np.array([r["step"] for r in hist])
         # "pixel" was "photometric" in histories written before the terms took Eq. 10's names.
         photo = np.array([0.15 * r.get("pixel", r.get("photometric")) + 0.85 * r["ssim"]
@@ -301,22 +376,45 @@ def _plots(args: argparse.Namespace, data: dict[str, Path], runs: dict[str, Path
             ax.plot(steps[k - 1:], np.convolve(y, smooth, "valid"), color=color,
                     label=LABELS.get(c, c))
         if "refine" in {r["stage"] for r in hist}:
+            switched = True
             first = next(r["step"] for r in hist if r["stage"] == "refine")
             for ax in axes:
                 ax.axvline(first, color=color, ls=":", lw=1.0)
-    axes[0].set_title("0.15 L1 + 0.85 SSIM (masked mean over the selected pixels)", fontsize=9)
-    axes[1].set_title("total loss (dotted: the composite mask switches on)", fontsize=9)
+    axes[0].set_title("photometric part: 0.15 L1 + 0.85 (1 − SSIM)/2\n"
+                      "(masked mean over the selected pixels)", fontsize=9)
+    axes[1].set_title("total loss (each run's own terms:\nnot comparable across runs)",
+                      fontsize=9)
+    axes[0].set_ylabel("loss (intensities in [0, 1])")
+    axes[1].set_ylabel("loss")
     for ax in axes:
-        ax.set_xlabel("step")
-        ax.legend(fontsize=8)
+        ax.set_xlabel("training step")
+        ax.grid(alpha=0.3)
+        handles, _ = ax.get_legend_handles_labels()
+        extra = [Line2D([], [], color="0.3", alpha=0.4, lw=0.8, label="per step")]
+        if switched:
+            extra.append(Line2D([], [], color="0.3", ls=":", lw=1.0, label="composite mask on"))
+        ax.legend(handles=handles + extra, fontsize=7)
     fig.tight_layout()
-    written.append(out / "demo_training.png")
-    fig.savefig(written[-1])
+    fig.savefig(path)
     plt.close(fig)
-    return written
+    return path
 
 
-def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+def _plots(args: argparse.Namespace, data: dict[str, Path], runs: dict[str, Path],
+           results: dict[str, dict], out: Path) -> list[Path]:
+    """The three plots under ``out``: depth, trajectory and training curves."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    inputs = _plot_inputs(data, runs)
+    return [plot_depth(inputs, results, out / "demo_depth.png"),
+            plot_trajectory(inputs.trajectories, results, out / "demo_trajectory.png"),
+            plot_training({c: _history(run) for c, run in runs.items()},
+                          out / "demo_training.png")]
+
+
+def _parser() -> argparse.ArgumentParser:
+    """The demo's command line (every setting of the two trainings and of the data)."""
     p = make_parser("python -m examples.kitti.demo", __doc__ or "")
     p.add_argument("--out", default="outputs/demo", help="data, runs and results folder")
     p.add_argument("--frames", type=int, default=160, help="frames of the training drive")
@@ -359,19 +457,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                    help="horizontal flip augmentation of the training snippets (train --flip)")
     p.add_argument("--no-plots", action="store_true", help="table only")
     p.add_argument("--docs-img", default=None, help="also copy the plots into this folder")
-    args = p.parse_args(argv)
-    t0 = time.perf_counter()
-    cpu0 = os.times()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    return p
 
-    data = _data(args, t0)
-    dump = _prepare(args, data, t0)
-    t_train = time.perf_counter()
-    runs = _train(args, dump, t0)
-    t_train = time.perf_counter() - t_train
 
-    _log("evaluating depth (test split, dense GT) and pose (sequence 09)", t0)
+def _evaluate(data: dict[str, Path], runs: dict[str, Path]) -> dict[str, dict]:
+    """Each run's depth (test split, dense GT), pose (sequence 09) and training summary."""
     results: dict[str, dict] = {}
     for c, run in runs.items():
         ckpt = str(run / "checkpoint.pt")
@@ -390,13 +480,25 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                 "last_total": float(np.mean([r["total"] for r in hist[-20:]])),
             },
         }
-    trivial = _trivial(data)
-    table = _table(results, list(runs), trivial)
-    plots = [] if args.no_plots else _plots(args, data, runs, results, out)
-    wall = time.perf_counter() - t0
+    return results
+
+
+def _cpu_since(cpu0: os.times_result) -> float:
+    """CPU seconds of this process and its finished children (the trainings) since ``cpu0``."""
     cpu1 = os.times()
-    cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system) + (
+    return (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system) + (
         cpu1.children_user - cpu0.children_user) + (cpu1.children_system - cpu0.children_system)
+
+
+def _write_report(args: argparse.Namespace, out: Path, results: dict[str, dict],
+                  trivial: dict[str, Any], table: str, plots: list[Path],
+                  times: dict[str, float]) -> None:
+    """Print the table and write ``results.md`` / ``results.json`` (and the docs' plot copies).
+
+    ``times`` holds the wall time ``wall``, the training's wall time ``train`` and the CPU time
+    ``cpu``, in seconds.
+    """
+    wall, t_train, cpu = times["wall"], times["train"], times["cpu"]
     setting = (f"synthetic KITTI: {args.frames} training frames, test drive {args.test_frames} "
                f"frames; {args.size[0]}x{args.size[1]}, ResNet-{args.resnet}, batch "
                f"{args.batch_size}, {args.steps} steps per run, flip {args.flip}, seed {args.seed}")
@@ -417,6 +519,31 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         for pth in plots:
             shutil.copy(pth, Path(args.docs_img) / pth.name)
     print("plots: " + ", ".join(str(pth) for pth in plots))
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """Run the demo; returns the results, the trivial rows, the table and the wall / CPU time."""
+    args = _parser().parse_args(argv)
+    t0 = time.perf_counter()
+    cpu0 = os.times()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    data = _data(args, t0)
+    dump = _prepare(args, data, t0)
+    t_train = time.perf_counter()
+    runs = _train(args, dump, t0)
+    t_train = time.perf_counter() - t_train
+
+    _log("evaluating depth (test split, dense GT) and pose (sequence 09)", t0)
+    results = _evaluate(data, runs)
+    trivial = _trivial(data)
+    table = _table(results, list(runs), trivial)
+    plots = [] if args.no_plots else _plots(args, data, runs, results, out)
+    wall = time.perf_counter() - t0
+    cpu = _cpu_since(cpu0)
+    _write_report(args, out, results, trivial, table, plots,
+                  {"wall": wall, "train": t_train, "cpu": cpu})
     return {"results": results, "trivial": trivial, "table": table, "wall_s": wall, "cpu_s": cpu}
 
 
