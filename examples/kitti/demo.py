@@ -8,11 +8,14 @@
 3. trains the ``baseline`` row and the full objective (``mask`` row: every term, the composite
    mask in the final quarter of the steps) with the same networks, seed and data order, as two
    ``examples.kitti.train`` processes side by side. The setting is smaller than the paper's so
-   that it learns in minutes on two CPU cores: 32x104 images, ResNet-18 with a log-depth output,
-   SfMLearner's pose widths with a 0.1 output scale, Adam 5e-4 (÷10 for the last quarter),
-   1000 steps of batch 2, colour jitter but no flips (``--flip``: a flipped video shows the
-   mirrored camera rig, whose constant heading offset then averages out of what the pose
-   network can learn);
+   that it learns in minutes on two CPU cores: the loss and the pose network at 64x208, the
+   ResNet-18 depth encoder at 32x104 (``--depth-downsample 2``) with a log-depth output, 4
+   scales, SfMLearner's pose widths with a 0.1 output scale, Adam 5e-4 (÷10 for the last
+   quarter), 1000 steps of batch 2, colour jitter but no flips (``--flip``: a flipped video
+   shows the mirrored camera rig, whose constant heading offset then averages out of what the
+   pose network can learn). The full objective's consistency terms compare depths exactly
+   (``--depth-variant projected``): the paper's mean alignment biases the pose under forward
+   motion and cost the full objective its depth accuracy;
 4. evaluates both: depth on the test drive's Eigen-format split (dense ground truth, caps 80 m /
    50 m / none) and pose on odometry sequence 09 (snippet ATE with 3 and 5 frames, Sim(3) APE of
    the chained trajectory), next to the trivial rows of the same frames (a constant depth map,
@@ -421,8 +424,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--test-frames", type=int, default=40, help="frames of the test drive")
     p.add_argument("--gen-size", type=int, nargs=2, default=(96, 320), metavar=("H", "W"),
                    help="rendered image size")
-    p.add_argument("--size", type=int, nargs=2, default=(32, 104), metavar=("H", "W"),
-                   help="training resolution")
+    p.add_argument("--size", type=int, nargs=2, default=(64, 208), metavar=("H", "W"),
+                   help="training resolution (of the loss and the pose network)")
     p.add_argument("--steps", type=int, default=1000, help="training steps per run")
     p.add_argument("--batch-size", type=int, default=2, help="snippets per step")
     p.add_argument("--resnet", type=int, default=18, choices=(18, 34, 50),
@@ -437,11 +440,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--lr-decay-at", type=float, default=0.75,
                    help="fraction of the steps after which the learning rate drops 10x "
                    "(1: constant)")
-    p.add_argument("--num-scales", type=int, default=3, help="depth scales in the loss")
+    p.add_argument("--num-scales", type=int, default=4, help="depth scales in the loss")
     p.add_argument("--depth-output", default="log", choices=("sigmoid", "log"),
                    help="depth network output (see examples.kitti.models.DepthNet)")
     p.add_argument("--pose-scale", type=float, default=0.1, help="pose network output scaling")
-    p.add_argument("--depth-downsample", type=int, default=1,
+    p.add_argument("--depth-downsample", type=int, default=2,
                    help="the depth encoder sees the images downsampled by this factor")
     p.add_argument("--pose-channels", default="sfmlearner", choices=("paper", "sfmlearner"),
                    help="pose CNN widths: the paper's doubling to 1024 or SfMLearner's cap at 256")
@@ -451,8 +454,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--light-blobs", type=float, default=0.0, help="moving light / shadow")
     p.add_argument("--cars", default="default", choices=("default", "none", "many"),
                    help="moving cars")
-    p.add_argument("--depth-variant", default="mean_aligned", choices=("mean_aligned", "projected"),
-                   help="depth comparison of the consistency terms (the paper's: mean_aligned)")
+    p.add_argument("--depth-variant", default="projected", choices=("mean_aligned", "projected"),
+                   help="depth comparison of the consistency terms: the exact one (projected "
+                   "depth z_s) or the paper's mean alignment, which biases the pose")
     p.add_argument("--flip", default="none", choices=("image-centre", "principal-point", "none"),
                    help="horizontal flip augmentation of the training snippets (train --flip)")
     p.add_argument("--no-plots", action="store_true", help="table only")
@@ -500,8 +504,10 @@ def _write_report(args: argparse.Namespace, out: Path, results: dict[str, dict],
     """
     wall, t_train, cpu = times["wall"], times["train"], times["cpu"]
     setting = (f"synthetic KITTI: {args.frames} training frames, test drive {args.test_frames} "
-               f"frames; {args.size[0]}x{args.size[1]}, ResNet-{args.resnet}, batch "
-               f"{args.batch_size}, {args.steps} steps per run, flip {args.flip}, seed {args.seed}")
+               f"frames; {args.size[0]}x{args.size[1]} (depth encoder /{args.depth_downsample}), "
+               f"ResNet-{args.resnet}, batch {args.batch_size}, {args.steps} steps per run, "
+               f"{args.num_scales} scales, flip {args.flip}, depth terms {args.depth_variant}, "
+               f"seed {args.seed}")
     timing = (f"demo wall time {wall:.0f} s (training {t_train:.0f} s), CPU time {cpu:.0f} s, "
               f"{os.cpu_count()} cores")
     if args.reused_runs:
