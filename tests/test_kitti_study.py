@@ -63,3 +63,31 @@ def test_log_ticks_are_plain_numbers_inside_the_axis() -> None:
             assert ax.get_ylim() == pytest.approx((lo, hi))
     finally:
         plt.close(fig)
+
+
+def test_row_variants_parse_and_report_after_the_papers_rows(tmp_path: Path) -> None:
+    import argparse
+    from dataclasses import replace
+
+    from geomloss.objective import ABLATIONS
+
+    assert study.row_config("mask") is ABLATIONS["mask"]
+    assert study.row_config("mask:projected") == replace(ABLATIONS["mask"],
+                                                         depth_variant="projected")
+    for bad in ("mask:", "mask:exact", "nope", "nope:projected"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            study._row(bad)
+    # A variant cell met first still comes after the paper's rows, under its own label.
+    cells = {f"exposure={v}|{row}|{s}": {
+        "knob": "exposure", "value": v, "row": row, "seed": s, "rotation_deg": 0.1,
+        "direction_deg": 1.0 + s + (row == "mask:projected"), "matches_per_pair": 30.0}
+        for row in ("mask:projected", "baseline", "mask") for v in (0.0, 0.5) for s in (0, 1)}
+    (tmp_path / "poses.json").write_text(json.dumps(cells))
+    text = study.report(tmp_path)
+    assert "| level | baseline | mask | mask (exact depth) |" in text
+    assert "| exposure=0.5 | 1.500 ± 0.500 | 1.500 ± 0.500 | 2.500 ± 0.500 |" in text
+    summary = json.loads((tmp_path / "study.json").read_text())
+    assert summary["poses"]["exposure=0.0"]["mask:projected/direction_deg"] == [2.5, 0.5]
+    assert (tmp_path / "study_poses.png").stat().st_size > 0
+    with pytest.raises(SystemExit):  # the train stage takes the paper's rows only
+        study.main(["train", "--out", str(tmp_path), "--config", "mask:projected"])

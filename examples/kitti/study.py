@@ -17,6 +17,8 @@ the same at every level: only the photometry changes.
   rotation and translation-direction errors are averaged over the snippets and both pairs.
   Nothing is learned, so a row that keeps its error flat as the inconsistency grows is robust
   by construction of its terms.
+  ``--config`` also takes a row with the exact depth comparison, ``mask:projected``
+  (:func:`row_config`), reported after the paper's rows as ``mask (exact depth)``.
 * ``train`` -- for every level of ``--levels`` (default: clean, the demo's own data, and
   ``exposure=0.5``) and seed: the demo (:mod:`examples.kitti.demo`:
   generation, matches, training of ``--config`` rows side by side, evaluation) in its own folder;
@@ -44,8 +46,8 @@ import numpy as np
 
 from examples.kitti.cli import add_deprecated, make_parser
 
-__all__ = ["POSE_LEVELS", "TRAIN_LEVELS", "run_poses", "run_train", "report", "plot_poses",
-           "plot_train", "main"]
+__all__ = ["POSE_LEVELS", "TRAIN_LEVELS", "VARIANTS", "row_config", "run_poses", "run_train",
+           "report", "plot_poses", "plot_train", "main"]
 
 # (knob, value) levels; level 0 of every knob is the clean data.
 POSE_LEVELS: list[tuple[str, Any]] = (
@@ -82,6 +84,45 @@ def _level(text: str) -> tuple[str, Any]:
     return (knob, value if knob == "cars" else float(value))
 
 
+#: Row suffixes: ``row:projected`` is the paper's row with the exact depth comparison.
+VARIANTS: dict[str, dict[str, Any]] = {"projected": {"depth_variant": "projected"}}
+_VARIANT_LABELS = {"projected": "exact depth"}
+
+
+def _row(text: str) -> str:
+    """Check a row name: an ablation row (``mask``) or one with a variant (``mask:projected``)."""
+    from geomloss.objective import ABLATIONS
+
+    base, _, variant = text.partition(":")
+    if base not in ABLATIONS or (variant and variant not in VARIANTS) or text.endswith(":"):
+        raise argparse.ArgumentTypeError(
+            f"--config: expected one of {', '.join(ABLATIONS)}, optionally with "
+            f":{'/:'.join(VARIANTS)}, got {text!r}")
+    return text
+
+
+def row_config(row: str) -> Any:
+    """The objective of a row name: ``mask:projected`` is ``replace(ABLATIONS["mask"],
+    depth_variant="projected")``, the consistency terms comparing depths exactly."""
+    from dataclasses import replace
+
+    from geomloss.objective import ABLATIONS
+
+    base, _, variant = _row(row).partition(":")
+    return replace(ABLATIONS[base], **VARIANTS[variant]) if variant else ABLATIONS[base]
+
+
+def _row_label(row: str) -> str:
+    """A row as the tables and plot name it: ``mask:projected`` -> ``mask (exact depth)``."""
+    base, _, variant = row.partition(":")
+    return f"{base} ({_VARIANT_LABELS[variant]})" if variant else base
+
+
+def _rows(cells: list[dict[str, Any]]) -> list[str]:
+    """The rows of the cells, the paper's first (in the order met), then their variants."""
+    return sorted(dict.fromkeys(c["row"] for c in cells), key=lambda r: ":" in r)
+
+
 def _log(msg: str) -> None:
     print(f"[study {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
@@ -89,12 +130,14 @@ def _log(msg: str) -> None:
 def run_poses(out: Path, seeds: Sequence[int], rows: Sequence[str], snippets: int = 4,
               size: tuple[int, int] = (64, 208), steps: int = 200,
               levels: Sequence[tuple[str, Any]] = POSE_LEVELS) -> dict[str, Any]:
-    """The network-free study; results in ``out/poses.json`` (one entry per cell)."""
+    """The network-free study; results in ``out/poses.json`` (one entry per cell).
+
+    ``rows`` are ablation rows or their variants (``mask:projected``, see `row_config`).
+    """
     import torch
 
     from examples.kitti.ladder import free_poses, load_snippets, perturb, pose_errors
     from examples.kitti.synthetic import Inconsistency, generate
-    from geomloss.objective import ABLATIONS
 
     torch.set_num_threads(1)
     path = out / "poses.json"
@@ -118,7 +161,7 @@ def run_poses(out: Path, seeds: Sequence[int], rows: Sequence[str], snippets: in
                 key = f"{_name(knob, value)}|{row}|{seed}"
                 if key in results:
                     continue
-                T_12, T_32 = free_poses(s, ABLATIONS[row], start_12, start_32, steps=steps)
+                T_12, T_32 = free_poses(s, row_config(row), start_12, start_32, steps=steps)
                 rot = np.concatenate([pose_errors(T_12, s["T_12"])[0],
                                       pose_errors(T_32, s["T_32"])[0]])
                 dirs = np.concatenate([pose_errors(T_12, s["T_12"])[1],
@@ -214,14 +257,15 @@ def _offsets(n: int, width: float = 0.3) -> list[float]:
 
 def _poses_tables(cells: list[dict[str, Any]], summary: dict[str, Any]) -> list[str]:
     """The network-free tables (markdown lines); fills ``summary["poses"]``."""
-    rows = list(dict.fromkeys(c["row"] for c in cells))
+    rows = _rows(cells)
     levels = list(dict.fromkeys((c["knob"], c["value"]) for c in cells))
     seeds = sorted({c["seed"] for c in cells})
     lines = [f"### Network-free: poses from a perturbed start, true depth "
              f"({len(seeds)} seeds; error in degrees, mean ± std over seeds)", ""]
     for metric, label in (("rotation_deg", "rotation error"),
                           ("direction_deg", "translation-direction error")):
-        lines += [f"**{label} (°)**", "", "| level | " + " | ".join(rows) + " |",
+        lines += [f"**{label} (°)**", "",
+                  "| level | " + " | ".join(map(_row_label, rows)) + " |",
                   "|---|" + "---|" * len(rows)]
         for lv in levels:
             vals = []
@@ -245,7 +289,7 @@ def plot_poses(cells: list[dict[str, Any]], path: Path) -> Path:
     """
     import matplotlib.pyplot as plt
 
-    rows = list(dict.fromkeys(c["row"] for c in cells))
+    rows = _rows(cells)
     levels = list(dict.fromkeys((c["knob"], c["value"]) for c in cells))
     seeds = sorted({c["seed"] for c in cells})
     knobs = list(dict.fromkeys(k for k, _ in levels))
@@ -265,7 +309,7 @@ def plot_poses(cells: list[dict[str, Any]], path: Path) -> Path:
                     m.append(np.mean(v) if v else np.nan)
                     sd.append(np.std(v) if v else np.nan)
                 ax.errorbar(np.arange(len(xs)) + dx, m, yerr=sd, marker="o", ms=3, capsize=2,
-                            lw=1.2, label=row)
+                            lw=1.2, label=_row_label(row))
             ax.set_xticks(range(len(xs)), ticks, fontsize=7)
             ax.set_xlim(-0.5, len(xs) - 0.5)
             ax.set_yscale("log")
@@ -391,8 +435,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--out", default="outputs/study", help="results folder")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2],
                    help="data and perturbation seeds")
-    p.add_argument("--config", dest="rows", nargs="+", default=None, metavar="ROW",
-                   help="ablation rows (default: all six for poses, baseline and mask for train)")
+    p.add_argument("--config", dest="rows", type=_row, nargs="+", default=None, metavar="ROW",
+                   help="ablation rows (default: all six for poses, baseline and mask for "
+                        "train); poses also takes ROW:projected, the row with its consistency "
+                        "terms comparing depths exactly (depth_variant='projected'), e.g. "
+                        "mask:projected, reported as 'mask (exact depth)'")
     add_deprecated(p, "--rows", "--config", "rows", nargs="+")
     p.add_argument("--snippets", type=int, default=4, help="snippets per cell (poses)")
     p.add_argument("--pose-steps", type=int, default=200, help="Adam steps per cell (poses)")
@@ -409,6 +456,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     if a.stage == "poses":
         run_poses(out, a.seeds, a.rows or list(ABLATIONS), a.snippets, steps=a.pose_steps)
     elif a.stage == "train":
+        if any(":" in r for r in a.rows or ()):
+            p.error("train: --config takes the ablation rows only (the demo's own "
+                    "--depth-variant sets the depth comparison)")
         run_train(out, a.seeds, a.rows or ["baseline", "mask"], a.steps,
                   a.levels or TRAIN_LEVELS)
     print(report(out))
