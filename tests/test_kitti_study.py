@@ -89,5 +89,8 @@ def test_row_variants_parse_and_report_after_the_papers_rows(tmp_path: Path) -> 
     summary = json.loads((tmp_path / "study.json").read_text())
     assert summary["poses"]["exposure=0.0"]["mask:projected/direction_deg"] == [2.5, 0.5]
     assert (tmp_path / "study_poses.png").stat().st_size > 0
+    rows = study._rows(list(cells.values()))
+    assert study._row_style("mask:projected", rows) == {"color": "C1", "ls": "--", "mfc": "white"}
+    assert study._row_style("mask", rows) == {"color": "C1"}  # the paper's rows: as before
     with pytest.raises(SystemExit):  # the train stage takes the paper's rows only
         study.main(["train", "--out", str(tmp_path), "--config", "mask:projected"])

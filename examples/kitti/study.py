@@ -123,6 +123,17 @@ def _rows(cells: list[dict[str, Any]]) -> list[str]:
     return sorted(dict.fromkeys(c["row"] for c in cells), key=lambda r: ":" in r)
 
 
+def _row_style(row: str, rows: Sequence[str]) -> dict[str, Any]:
+    """A row's line in the plot: a variant in its paper row's colour, dashed, open markers."""
+    plain = [r for r in rows if ":" not in r]
+    base = row.partition(":")[0]
+    i = plain.index(base) if base in plain else list(rows).index(row)
+    style: dict[str, Any] = {"color": f"C{i % 10}"}
+    if ":" in row:
+        style.update(ls="--", mfc="white")
+    return style
+
+
 def _log(msg: str) -> None:
     print(f"[study {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
@@ -285,7 +296,8 @@ def plot_poses(cells: list[dict[str, Any]], path: Path) -> Path:
 
     One column per knob, rotation error above and translation-direction error below; each row of
     panels shares its (logarithmic) y axis so that the knobs compare at a glance, and the
-    ablation rows' error bars (± std over seeds) sit side by side.
+    ablation rows' error bars (± std over seeds) sit side by side; a row with the exact depth
+    comparison is dashed in its paper row's colour.
     """
     import matplotlib.pyplot as plt
 
@@ -309,7 +321,7 @@ def plot_poses(cells: list[dict[str, Any]], path: Path) -> Path:
                     m.append(np.mean(v) if v else np.nan)
                     sd.append(np.std(v) if v else np.nan)
                 ax.errorbar(np.arange(len(xs)) + dx, m, yerr=sd, marker="o", ms=3, capsize=2,
-                            lw=1.2, label=_row_label(row))
+                            lw=1.2, label=_row_label(row), **_row_style(row, rows))
             ax.set_xticks(range(len(xs)), ticks, fontsize=7)
             ax.set_xlim(-0.5, len(xs) - 0.5)
             ax.set_yscale("log")
