@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from geomloss.pinhole import BEHIND_CAMERA
 from geomloss.warp import ImageDepthWarp, WarpResult, inverse_warp, sample, warp_image_and_depth
 from tests.conftest import TOLERANCES
+from tests.reference.common import rodrigues
 from tests.reference.isolated import run_isolated
 from tests.reference.warp_ref import inverse_warp_ref, sample_ref
 from tests.test_pinhole import random_K, t
@@ -20,12 +21,11 @@ EPS = 1e-3
 
 
 def rotation(rng: np.random.Generator, max_angle: float) -> np.ndarray:
-    """Rodrigues' formula for a random axis and an angle in [0, max_angle]."""
+    """A random axis and an angle in [0, max_angle], as a matrix by the references' Rodrigues'
+    formula (the same draws, in the same order, as before it was shared)."""
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
-    angle = rng.uniform(0.0, max_angle)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+    return rodrigues(rng.uniform(0.0, max_angle) * axis)
 
 
 def random_pose(rng: np.random.Generator, batch: int, max_angle=0.2, max_t=0.5) -> np.ndarray:
