@@ -249,5 +249,21 @@ def composite_mask(
     se = _check_percent(sigma_e, "sigma_e")
     sg = _check_percent(sigma_g, "sigma_g")
     valid_b = _check_valid(valid, error, sizes)
-    keep = error_percentile_mask(error, se, valid_b) & gradient_percentile_mask(image, sg, valid_b)
-    return keep if valid_b is None else keep & valid_b
+    with torch.no_grad():
+        magnitude = _image_gradient_magnitude(image)
+    return _composite_from_magnitude(error, magnitude, valid_b, se, sg)
+
+
+def _composite_from_magnitude(
+    error: torch.Tensor,
+    magnitude: torch.Tensor,
+    valid: torch.Tensor | None,
+    sigma_e: float,
+    sigma_g: float,
+) -> torch.Tensor:
+    """`composite_mask` from the image's `_image_gradient_magnitude` (checked arguments, ``valid``
+    bool or ``None``): an objective that masks several pairs (and depth scales) against one
+    target image computes the magnitude once. The same selections as `error_percentile_mask`
+    and `gradient_percentile_mask`, so the same mask bit for bit."""
+    keep = _keep_lowest(error, sigma_e, valid) & _keep_lowest(-magnitude, 100.0 - sigma_g, valid)
+    return keep if valid is None else keep & valid

@@ -17,7 +17,9 @@ The snippet is frames ``(1, 2, 3)`` with target frame 2; the pose network predic
 frames). Each source frame is resampled into the target view **once** (`inverse_warp`, or
 `warp_image_and_depth` when a depth term needs its depth), and that warp's mask, pixels and
 projected depth serve every term of the pair; the mean scale ratios ``s_12, s_32`` of the depth
-term are reused by the multi-view term.
+term are reused by the multi-view term. What depends on the images alone (the SSIM moments of
+each target frame, the target's gradient magnitude for the composite mask) is computed once per
+call and shared by both pairs, the multi-view term and every depth scale.
 """
 
 from __future__ import annotations
@@ -30,16 +32,17 @@ import torch
 import torch.nn.functional as F
 
 from geomloss._checks import check_choice, check_tensor
-from geomloss.consistency import (
-    depth_consistency_loss,
-    multiview_consistency_loss,
-    normalize_depth,
-    scale_ratio,
-)
+from geomloss.consistency import depth_consistency_loss, normalize_depth, scale_ratio
 from geomloss.epipolar import epipolar_loss, reprojection_loss
-from geomloss.masks import composite_mask
-from geomloss.photometric import masked_mean, smoothness_loss, ssim
-from geomloss.se3 import triplet_pose
+from geomloss.masks import _composite_from_magnitude, _image_gradient_magnitude
+from geomloss.photometric import (
+    _ssim_with_target,
+    _target_moments,
+    _TargetMoments,
+    masked_mean,
+    smoothness_loss,
+)
+from geomloss.se3 import se3_inverse, triplet_pose
 from geomloss.warp import inverse_warp, warp_image_and_depth
 
 __all__ = ["ObjectiveConfig", "ABLATIONS", "TERMS", "snippet_losses"]
@@ -218,6 +221,39 @@ class _View(NamedTuple):
     projected_depth: torch.Tensor
 
 
+class _Targets(NamedTuple):
+    """What the terms compute from the images alone, once per call instead of once per pair
+    and depth scale: the SSIM moments of each frame that some term uses as a target (frame 2
+    with ``config.ssim_padding`` for the pairs; frames 1 and 3 with reflection for the
+    multi-view term, as `geomloss.consistency.multiview_consistency_loss`), and the gradient
+    magnitude of frame 2 for the composite mask (``None`` without ``use_mask``)."""
+
+    moments: dict[tuple[int, str], _TargetMoments]
+    magnitude: torch.Tensor | None
+
+
+def _targets(config: ObjectiveConfig, images: torch.Tensor) -> _Targets:
+    moments = {(1, config.ssim_padding): _target_moments(images[:, 1], config.ssim_padding)}
+    if config.use_multiview:
+        for k in (0, 2):
+            moments[k, "reflect"] = _target_moments(images[:, k], "reflect")
+    magnitude = None
+    if config.use_mask:
+        with torch.no_grad():
+            magnitude = _image_gradient_magnitude(images[:, 1])
+    return _Targets(moments, magnitude)
+
+
+def _photometric_maps(
+    moments: _TargetMoments, target: torch.Tensor, warped: torch.Tensor, padding: str
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``mean_c |Ĩ − I|`` and ``mean_c clamp((1 − SSIM)/2, 0, 1)`` ``(B, 1, ·, ·)``: the two
+    halves of `geomloss.photometric.photometric_error`, with the target's moments given."""
+    l1 = (warped - target).abs().mean(dim=1, keepdim=True)
+    dssim = ((1 - _ssim_with_target(moments, warped, padding)) / 2).clamp(0, 1)
+    return l1, dssim.mean(dim=1, keepdim=True)
+
+
 def _as_scales(
     depths: torch.Tensor | Sequence[torch.Tensor], num_scales: int
 ) -> list[torch.Tensor]:
@@ -303,6 +339,7 @@ def _synthesize(
     T_st: torch.Tensor,
     K: torch.Tensor,
     border: torch.Tensor | None,
+    moments: _TargetMoments,
 ) -> _View:
     """Warp one source frame into the target view (Eq. 1) and compute its photometric maps."""
     if depth is None:
@@ -311,9 +348,7 @@ def _synthesize(
     else:
         both = warp_image_and_depth(image, depth, depth_target, T_st, K)
         warp, warped_depth = both, both.depth
-    l1 = (warp.image - target).abs().mean(dim=1, keepdim=True)
-    dssim = ((1 - ssim(target, warp.image, config.ssim_padding)) / 2).clamp(0, 1)
-    dssim = dssim.mean(dim=1, keepdim=True)
+    l1, dssim = _photometric_maps(moments, target, warp.image, config.ssim_padding)
     usable = warp.valid
     if border is not None:
         dssim = F.pad(dssim, (1, 1, 1, 1))
@@ -321,16 +356,21 @@ def _synthesize(
     return _View(l1, dssim, warp.valid, usable, warped_depth, warp.projected_depth)
 
 
-def _photometric_mask(config: ObjectiveConfig, view: _View, target: torch.Tensor) -> torch.Tensor:
-    """The pair's mask: usable pixels, times the composite mask (Sec. 3.5) when ``use_mask``."""
+def _photometric_mask(
+    config: ObjectiveConfig, view: _View, magnitude: torch.Tensor | None
+) -> torch.Tensor:
+    """The pair's mask: usable pixels, times the composite mask (Sec. 3.5) when ``use_mask``
+    (``magnitude``: the target's gradient magnitude, given then)."""
     if not config.use_mask:
         return view.usable
+    assert magnitude is not None
     error = config.alpha * view.l1 + (1 - config.alpha) * view.dssim
-    return composite_mask(error, target, view.usable, config.sigma_e, config.sigma_g)
+    return _composite_from_magnitude(error, magnitude, view.usable, config.sigma_e,
+                                     config.sigma_g)
 
 
 def _min_over_sources(
-    config: ObjectiveConfig, views: list[_View], target: torch.Tensor
+    config: ObjectiveConfig, views: list[_View], magnitude: torch.Tensor | None
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``pixel`` and ``ssim`` from the source with the lower error at each pixel (monodepth2)."""
     errors = [config.alpha * v.l1 + (1 - config.alpha) * v.dssim for v in views]
@@ -342,8 +382,10 @@ def _min_over_sources(
     dssim = torch.where(second, views[1].dssim, views[0].dssim)
     mask = views[0].usable | views[1].usable
     if config.use_mask:
+        assert magnitude is not None
         error = torch.where(second, errors[1], errors[0])
-        mask = composite_mask(error, target, mask, config.sigma_e, config.sigma_g)
+        mask = _composite_from_magnitude(error, magnitude, mask, config.sigma_e,
+                                         config.sigma_g)
     return masked_mean(l1, mask), masked_mean(dssim, mask)
 
 
@@ -360,14 +402,16 @@ def _pair_terms(
     T_st: torch.Tensor,
     K: torch.Tensor,
     border: torch.Tensor | None,
+    targets: _Targets,
 ) -> tuple[dict[str, torch.Tensor], _View]:
     """One source frame: its warp (Eq. 1) and the terms that reuse it, ``pixel`` and ``ssim``
     (Eqs. 2, 3, 5; left to `_min_over_sources` with ``min_reprojection``), the scale ratio
     ``ratio`` (when ``depth`` is given) and ``depth`` (Eq. 8)."""
-    view = _synthesize(config, target, d_target, image, depth, T_st, K, border)
+    moments = targets.moments[1, config.ssim_padding]
+    view = _synthesize(config, target, d_target, image, depth, T_st, K, border, moments)
     terms: dict[str, torch.Tensor] = {}
     if not config.min_reprojection or config.use_depth_consistency:
-        mask = _photometric_mask(config, view, target)
+        mask = _photometric_mask(config, view, targets.magnitude)
     if not config.min_reprojection:
         terms["pixel"] = masked_mean(view.l1, mask)
         terms["ssim"] = masked_mean(view.dssim, mask)
@@ -389,6 +433,7 @@ def _view_synthesis_terms(
     poses: tuple[torch.Tensor, torch.Tensor],
     K: torch.Tensor,
     border: torch.Tensor | None,
+    targets: _Targets,
 ) -> dict[str, torch.Tensor]:
     """``pixel``, ``ssim`` (Eqs. 2, 3, 5), ``depth`` (Eq. 8) and ``multiview`` (Eq. 9) at one
     depth scale (``depths`` ``(B, 3, 1, H, W)`` at the images' resolution, ``d_target`` its
@@ -397,19 +442,55 @@ def _view_synthesis_terms(
     need_depth = config.use_depth_consistency or config.use_multiview
     (one, view_1), (three, view_3) = (
         _pair_terms(config, target, d_target, images[:, k], depths[:, k] if need_depth else None,
-                    T, K, border)
+                    T, K, border, targets)
         for k, T in zip((0, 2), poses, strict=True)
     )  # fmt: skip
     terms = {name: _mean_of_pairs(one[name], three[name]) for name in one if name != "ratio"}
     if config.min_reprojection:
-        terms["pixel"], terms["ssim"] = _min_over_sources(config, [view_1, view_3], target)
+        terms["pixel"], terms["ssim"] = _min_over_sources(config, [view_1, view_3],
+                                                          targets.magnitude)
     if config.use_multiview:
-        terms["multiview"] = multiview_consistency_loss(
-            images[:, 0], images[:, 2], depths[:, 0], depths[:, 2], triplet_pose(*poses), K,
-            scale_1=one["ratio"], scale_3=three["ratio"], alpha=config.alpha,
-            variant=config.depth_variant,
-        )  # fmt: skip
+        terms["multiview"] = _multiview_term(config, images, depths, triplet_pose(*poses), K,
+                                             (one["ratio"], three["ratio"]), targets)
     return terms
+
+
+def _multiview_term(
+    config: ObjectiveConfig,
+    images: torch.Tensor,
+    depths: torch.Tensor,
+    T_31: torch.Tensor,
+    K: torch.Tensor,
+    ratios: tuple[torch.Tensor, torch.Tensor],
+    targets: _Targets,
+) -> torch.Tensor:
+    """Eq. 9, bit for bit `geomloss.consistency.multiview_consistency_loss` (the same
+    operations in the same order) at a lower cost: each direction samples the image and the
+    depth of its source frame with `warp_image_and_depth`, which leaves out the image's input
+    gradient (images are data; the stacked ``inverse_warp`` there computes it for every channel),
+    and the SSIM moments of frames 1 and 3 come from ``targets`` (once per call, not per scale).
+    ``images`` ``(B, 3, C, H, W)``, ``depths`` ``(B, 3, 1, H, W)``, ``ratios`` ``(s_12, s_32)``
+    ``(B,)`` each; returns a scalar, the sum of the two directions' masked means."""
+    B = images.shape[0]
+    d1 = ratios[0].view(B, 1, 1, 1) * depths[:, 0]
+    d3 = ratios[1].view(B, 1, 1, 1) * depths[:, 2]
+    total = images.new_zeros(())
+    for t, D_t, s, D_s, T_st in ((0, d1, 2, d3, T_31), (2, d3, 0, d1, se3_inverse(T_31))):
+        warp = warp_image_and_depth(images[:, s], D_s, D_t, T_st, K)
+        if config.depth_variant == "mean_aligned":
+            depth_err = (D_t - warp.depth).abs()
+        else:
+            z = warp.projected_depth
+            den = warp.depth + z
+            ok = warp.valid & (den > 0)  # double-where: the ratio sees a positive denominator
+            depth_err = torch.where(
+                ok, (warp.depth - z).abs() / torch.where(ok, den, torch.ones_like(den)), 0.0
+            )
+        l1, dssim = _photometric_maps(targets.moments[t, "reflect"], images[:, t], warp.image,
+                                      "reflect")
+        error = config.alpha * l1 + (1 - config.alpha) * dssim + depth_err
+        total = total + masked_mean(error, warp.valid.to(images.dtype))
+    return total
 
 
 def _smooth_term(
@@ -503,10 +584,11 @@ def snippet_losses(
     if config.ssim_padding == "valid":
         border = torch.zeros(1, 1, H, W, dtype=torch.bool, device=images.device)
         border[..., 1:-1, 1:-1] = True
+    targets = _targets(config, images)  # shared by both pairs and every scale
     per_scale = []
     for s, (native, full) in enumerate(_depth_scales(config, scales, H, W)):
         d_target = full[:, 1]
-        terms = _view_synthesis_terms(config, images, full, d_target, poses, K, border)
+        terms = _view_synthesis_terms(config, images, full, d_target, poses, K, border, targets)
         if config.use_reprojection:
             assert matches is not None and matches_valid is not None
             terms["reprojection"] = _mean_of_pairs(*(

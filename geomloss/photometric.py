@@ -11,6 +11,8 @@ All functions take images ``(B, C, H, W)`` with values in ``[0, 1]`` (the SSIM c
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 import torch.nn.functional as F
 
@@ -73,22 +75,47 @@ def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Te
         raise ValueError(
             f"x: padding={padding!r} needs H, W >= {need}, got shape {tuple(x.shape)}"
         )
+    return _ssim_with_target(_target_moments(x, padding), y, padding)
+
+
+class _TargetMoments(NamedTuple):
+    """The moments of SSIM's first image ``x`` alone: ``μx`` and ``σx² = E[x²] − μx²`` over each
+    3×3 window, and ``μx²``. They depend on no prediction, so an objective that compares several
+    synthesised views with one target (two pairs, several depth scales) computes them once."""
+
+    mu_x: torch.Tensor
+    mu_xx: torch.Tensor
+    var_x: torch.Tensor
+    padded: torch.Tensor  # x itself, reflect-padded for padding="reflect"
+
+
+def _target_moments(x: torch.Tensor, padding: str) -> _TargetMoments:
+    """`_TargetMoments` of ``x`` ``(B, C, H, W)`` (checked by the caller)."""
     if padding == "reflect":
         # Squares and products of reflected pixels are the reflected squares and products, so
         # padding the two images once pads all five moments.
-        x, y = F.pad(x, (1, 1, 1, 1), mode="reflect"), F.pad(y, (1, 1, 1, 1), mode="reflect")
+        x = F.pad(x, (1, 1, 1, 1), mode="reflect")
+    mu_x = _box3(x)
+    mu_xx = mu_x * mu_x
+    return _TargetMoments(mu_x, mu_xx, _box3(x * x) - mu_xx, x)
+
+
+def _ssim_with_target(t: _TargetMoments, y: torch.Tensor, padding: str) -> torch.Tensor:
+    """`ssim` of the image behind ``t`` and ``y``, bit for bit (the same operations in the same
+    order; ``σx² + σy²`` is ``(E[x²] − μx²) + (E[y²] − μy²)`` in both)."""
+    if padding == "reflect":
+        y = F.pad(y, (1, 1, 1, 1), mode="reflect")
     # Each moment gets its own box filter instead of one convolution over the stacked
     # [x, y, x², y², xy]: the moments of x alone then carry no gradient when x is a fixed target
     # image, so the backward pass touches three moments, not five. With the separable sums of
     # shifted views this is 1.4–2.4× faster forward+backward on the CPU than one depthwise
     # convolution of the stacked moments (benchmarks/bench_photometric.py).
-    mu_x, mu_y, e_xx = _box3(x), _box3(y), _box3(x * x)
-    e_yy, e_xy = _box3(y * y), _box3(x * y)
-    mu_xx, mu_yy, mu_xy = mu_x * mu_x, mu_y * mu_y, mu_x * mu_y
+    mu_y, e_yy, e_xy = _box3(y), _box3(y * y), _box3(t.padded * y)
+    mu_yy, mu_xy = mu_y * mu_y, t.mu_x * mu_y
     # The denominator is ≥ c1·(c2 − rounding) > 0 for images in [0, 1]: E[x²] − μ² can only go
     # negative by rounding (~1e-7 in float32), far below c2 = 9e-4, so no division by zero.
     num = (2 * mu_xy + C1) * (2 * (e_xy - mu_xy) + C2)
-    den = (mu_xx + mu_yy + C1) * ((e_xx - mu_xx) + (e_yy - mu_yy) + C2)
+    den = (t.mu_xx + mu_yy + C1) * (t.var_x + (e_yy - mu_yy) + C2)
     return num / den
 
 
