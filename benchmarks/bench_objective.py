@@ -6,6 +6,8 @@ against the depth network that produces its input.
   ``reprojection``, ``depth_consistency``, ``multiview`` (every term, no composite mask: the
   first training stage, printed as ``full_no_mask``) and ``mask`` (every term and the composite
   mask, the paper's method, printed as ``full``); the increments show what each term costs;
+* ``full_projected``: ``full`` with ``depth_variant="projected"`` (the consistency terms'
+  exact depth comparison, the one the demo trains with);
 * ``multiview_term``: `geomloss.consistency.multiview_consistency_loss` alone (its two
   directions 1←3 and 3←1, each an inverse warp with photometric error, SSIM and depth error), to
   compare with the whole ``baseline``: it is the same amount of view synthesis;
@@ -28,6 +30,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -36,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _results as R  # noqa: E402
 
 from geomloss.consistency import multiview_consistency_loss  # noqa: E402
-from geomloss.objective import ABLATIONS, snippet_losses  # noqa: E402
+from geomloss.objective import ABLATIONS, ObjectiveConfig, snippet_losses  # noqa: E402
 from geomloss.se3 import pose_vec_to_matrix, triplet_pose  # noqa: E402
 
 B, H, W, N = 4, 128, 416, 100
@@ -57,9 +60,7 @@ def _inputs(device: torch.device) -> dict[str, torch.Tensor]:
     return {k: v.to(device) for k, v in out.items()}
 
 
-def _objective_step(name: str, x: dict[str, torch.Tensor]) -> Callable[[], None]:
-    config = ABLATIONS[name]
-
+def _objective_step(config: ObjectiveConfig, x: dict[str, torch.Tensor]) -> Callable[[], None]:
     def step() -> None:
         depths = x["depths"].detach().requires_grad_()
         vec = x["vec"].detach().requires_grad_()
@@ -107,7 +108,9 @@ def run(
     """Seconds per forward+backward of each case, interleaved."""
     dev = torch.device(device)
     x = _inputs(dev)
-    cases = {_LABELS.get(row, row): _objective_step(row, x) for row in ABLATIONS}
+    cases = {_LABELS.get(row, row): _objective_step(ABLATIONS[row], x) for row in ABLATIONS}
+    cases["full_projected"] = _objective_step(replace(ABLATIONS["mask"],
+                                                      depth_variant="projected"), x)
     cases["multiview_term"] = _multiview_step(x)
     if network:
         cases["resnet18"] = _network_step(x, dev)
@@ -149,6 +152,8 @@ def main(argv: list[str] | None = None) -> None:
         r2 = med["full"] / med["resnet18"]
         say(f"full / resnet18 fwd+bwd = {r2:.2f}x (target <= 0.25x: "
             f"{'OK' if r2 <= 0.25 else 'MISSED'})")
+    say(f"full_projected / baseline = {med['full_projected'] / med['baseline']:.2f}x "
+        f"(p10 {p10['full_projected'] / p10['baseline']:.2f}x)")
     say(f"multiview term alone / baseline = {med['multiview_term'] / med['baseline']:.2f}x "
         "(full / baseline is at least about 1 + this)")
     R.write_section("bench_objective", "Objective (`bench_objective.py`)", say.text(),
