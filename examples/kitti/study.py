@@ -204,10 +204,7 @@ def run_train(out: Path, seeds: Sequence[int], configs: Sequence[str], steps: in
                     "--seed", str(seed), "--config", *configs,
                     *(["--exposure", str(k["exposure"])] if k["exposure"] is not None else []),
                     "--exposure-gradient", str(k["exposure_gradient"]),
-                    "--light-blobs", str(k["light_blobs"]), "--cars", k["cars"], "--no-plots",
-                    # The committed cells were trained at a constant learning rate, before the
-                    # demo's step decay: resumed cells must be trained the same way.
-                    "--lr-decay-at", "1.0"]
+                    "--light-blobs", str(k["light_blobs"]), "--cars", k["cars"], "--no-plots"]
             if steps:
                 argv += ["--steps", str(steps)]
             r = demo.main(argv)
