@@ -48,6 +48,14 @@ import numpy as np
 from examples.kitti import evaluate_depth as ed
 from examples.kitti import evaluate_pose as ep
 from examples.kitti.cli import add_deprecated, make_parser
+from examples.kitti.plots import (
+    depth_colorbar,
+    depth_range,
+    depth_scale,
+    depth_ticks,
+    inverse_depth,
+    plot_ground_truth,
+)
 
 __all__ = ["PlotInputs", "depth_ticks", "main", "plot_depth", "plot_training",
            "plot_trajectory"]
@@ -259,12 +267,6 @@ def _plot_inputs(data: dict[str, Path], runs: dict[str, Path]) -> PlotInputs:
     return PlotInputs(images=images, gts=gts, preds=preds, trajectories=traj)
 
 
-def depth_ticks(lo: float, hi: float) -> list[float]:
-    """Round depths in metres between ``lo`` and ``hi`` for a colourbar (ends included)."""
-    nice = [v for v in (1, 2, 3, 5, 10, 20, 30, 50, 80, 100, 200) if lo * 1.15 < v < hi / 1.15]
-    return [lo, *nice, hi]
-
-
 def plot_depth(inputs: PlotInputs, results: dict[str, dict], path: Path) -> Path:
     """``demo_depth.png``: test image | each run's depth | ground truth, one row per frame.
 
@@ -277,15 +279,12 @@ def plot_depth(inputs: PlotInputs, results: dict[str, dict], path: Path) -> Path
     """
     import cv2
     import matplotlib.pyplot as plt
-    from matplotlib.colors import LogNorm
 
     runs = list(inputs.preds)
     h, w = inputs.images[0].shape[:2]
     gts = [cv2.resize(g, (w, h), interpolation=cv2.INTER_NEAREST) for g in inputs.gts]
-    known = np.concatenate([g[g > 0] for g in gts])
-    near, far = float(known.min()), float(known.max())
-    norm = LogNorm(vmin=1.0 / far, vmax=1.0 / near)
-    cmap = plt.get_cmap("magma").with_extremes(bad=(0.62, 0.80, 0.95))
+    near, far = depth_range(gts)
+    cmap, norm = depth_scale(near, far)
     rows, cols = len(gts), 2 + len(runs)
     fig, axes = plt.subplots(rows, cols, figsize=(cols * 3.0 + 0.9, rows * 3.0 * h / w + 0.8),
                              dpi=120, squeeze=False)
@@ -295,9 +294,9 @@ def plot_depth(inputs: PlotInputs, results: dict[str, dict], path: Path) -> Path
         for j, c in enumerate(runs, start=1):
             p = inputs.preds[c][i]
             p = p * np.median(gt[valid]) / np.median(p[valid])  # median scaling, as evaluated
-            axes[i, j].imshow(1.0 / np.maximum(p, 1e-3), cmap=cmap, norm=norm)
-        im = axes[i, -1].imshow(np.where(valid, 1.0 / np.maximum(gt, 1e-3), np.nan), cmap=cmap,
-                                norm=norm, interpolation="nearest")
+            axes[i, j].imshow(inverse_depth(p), cmap=cmap, norm=norm)
+        im = axes[i, -1].imshow(inverse_depth(gt, valid), cmap=cmap, norm=norm,
+                                interpolation="nearest")
     titles = ["test image"] + [
         f"{LABELS.get(c, c)} (abs_rel {results[c]['depth']['cap 80 m']['abs_rel']:.3f})"
         for c in runs] + ["ground truth (light blue: none, the sky)"]
@@ -308,13 +307,7 @@ def plot_depth(inputs: PlotInputs, results: dict[str, dict], path: Path) -> Path
         a.set_yticks([])
     fig.suptitle("depth, median-scaled to the ground truth per image (one colour scale, "
                  "logarithmic in 1/depth)", fontsize=9)
-    fig.tight_layout(rect=(0, 0, 1 - 0.7 / fig.get_figwidth(), 1))
-    cax = fig.add_axes((1 - 0.6 / fig.get_figwidth(), 0.08, 0.12 / fig.get_figwidth(), 0.8))
-    bar = fig.colorbar(im, cax=cax, extend="both")
-    ticks = depth_ticks(near, far)
-    bar.set_ticks([1.0 / d for d in ticks], labels=[f"{d:.3g}" for d in ticks], fontsize=7)
-    bar.minorticks_off()
-    bar.set_label("depth [m]", fontsize=8)
+    depth_colorbar(fig, im, near, far)
     fig.savefig(path)
     plt.close(fig)
     return path
@@ -328,7 +321,6 @@ def plot_trajectory(trajectories: dict[str, dict[str, np.ndarray]], results: dic
     estimate lies on it; the x axis is stretched (the drive is long and narrow), as its label
     says.
     """
-    import matplotlib.patheffects as pe
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.5, 5.0), dpi=120)
@@ -338,9 +330,7 @@ def plot_trajectory(trajectories: dict[str, dict[str, np.ndarray]], results: dic
         ax.plot(a[:, 0], a[:, 2], "o-", ms=2.5, lw=1.0, color=color, zorder=2,
                 label=f"{LABELS.get(c, c)} (APE median {med:.2f} m)")
     gt = next(iter(trajectories.values()))["gt"]
-    ax.plot(gt[:, 0], gt[:, 2], color="0.15", lw=1.6, zorder=3, label="ground truth",
-            path_effects=[pe.Stroke(linewidth=3.5, foreground="white"), pe.Normal()])
-    ax.plot(gt[0, 0], gt[0, 2], "ko", ms=5, zorder=4, label="start")
+    plot_ground_truth(ax, gt[:, 0], gt[:, 2])
     ax.set_xlabel("x [m] (lateral; stretched: lateral errors are small)")
     ax.set_ylabel("z [m] (forward)")
     ax.grid(alpha=0.3)
