@@ -1,4 +1,5 @@
-"""The demo's three plots, drawn from small made-up inputs (no training, no data set)."""
+"""The demo's three plots and the evaluations' two, drawn from small made-up inputs (no
+training, no data set)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,9 @@ import pytest
 pytest.importorskip("matplotlib")
 pytest.importorskip("cv2")
 
-from examples.kitti import demo  # noqa: E402
+from examples.kitti import demo, plots  # noqa: E402
+from examples.kitti import evaluate_depth as ed  # noqa: E402
+from examples.kitti import evaluate_pose as ep  # noqa: E402
 
 RUNS = ("baseline", "mask")
 
@@ -44,8 +47,77 @@ def test_plot_depth_writes_the_grid(tmp_path: Path) -> None:
 
 
 def test_depth_ticks_span_the_data() -> None:
-    ticks = demo.depth_ticks(1.96, 161.0)
+    ticks = plots.depth_ticks(1.96, 161.0)
     assert ticks[0] == 1.96 and ticks[-1] == 161.0 and 10 in ticks and 2 not in ticks
+    assert demo.depth_ticks is plots.depth_ticks  # still importable where it was
+
+
+def _kept_figures(monkeypatch: pytest.MonkeyPatch) -> list:
+    """The figures a plot function closes, kept open to look at what it drew."""
+    import matplotlib.pyplot as plt
+
+    figures: list = []
+    monkeypatch.setattr(plt, "close", figures.append)
+    return figures
+
+
+def test_depth_grid_scales_as_the_evaluation(tmp_path: Path, monkeypatch) -> None:
+    # Ground truth at twice the network size (2x2 blocks, so that both resizings agree), far top
+    # to near bottom, none in the top 40 % (the sky, outside the Garg crop); the prediction is
+    # the truth / 7 with the sky predicted 1 cm away. The evaluation's ratio (valid pixels in
+    # the crop) recovers the 7; a median over the whole image would count the sky and scale the
+    # map wrong (by a factor 2.5 here).
+    h, w = 16, 52
+    rng = np.random.default_rng(0)
+    gts, preds = [], []
+    for k in range(3):
+        coarse = np.linspace(80.0 - 10 * k, 2.0, h)[:, None] * np.ones((h, w))
+        coarse[: int(0.4 * h)] = 0.0
+        gt = np.kron(coarse, np.ones((2, 2)))
+        pred = np.where(coarse > 0, coarse / 7.0, 0.01)
+        gts.append(gt)
+        preds.append(pred)
+    figures = _kept_figures(monkeypatch)
+    path = tmp_path / "depth_grid.png"
+    ed.depth_grid([rng.random((h, w, 3)) for _ in gts], preds, gts, path, "made up")
+    img = _png(path)
+    assert img.shape[1] > img.shape[0]  # one row per frame, the colourbar beside
+    (fig,) = figures
+    axes = fig.axes
+    assert axes[2].get_title() == "ground truth (light blue: none)"
+    assert axes[-1].get_ylabel() == "depth [m]"  # the colourbar, in metres
+    for i in range(len(gts)):
+        inv_pred = np.asarray(axes[3 * i + 1].images[0].get_array())
+        inv_gt = axes[3 * i + 2].images[0].get_array()
+        known = ~np.ma.getmaskarray(inv_gt)
+        assert known.any() and not known.all()  # the sky shown as "none"
+        rel = np.abs(inv_pred[known] / np.asarray(inv_gt)[known] - 1.0)
+        assert np.median(rel) < 0.02
+        # One scale over the ground truth's whole range, shared by the two panels.
+        norm = axes[3 * i + 1].images[0].norm
+        assert norm is axes[3 * i + 2].images[0].norm
+        far = max(float(g.max()) for g in gts)
+        assert norm.vmin == pytest.approx(1 / far) and norm.vmax == pytest.approx(1 / 2.0)
+
+
+def test_evaluate_pose_trajectory_shows_the_ground_truth(tmp_path: Path, monkeypatch) -> None:
+    z = np.linspace(0.0, 30.0, 40)
+    gt = np.stack([0.1 * z, np.zeros_like(z), z], 1)
+    aligned = gt + np.array([0.05, 0.0, 0.0])
+    errors = np.linspace(0.2, 0.6, len(z))  # the smallest error is not 0
+    figures = _kept_figures(monkeypatch)
+    path = tmp_path / "trajectory_09.png"
+    ep.plot_trajectory(gt, aligned, errors, path, "made up")
+    _png(path)
+    (fig,) = figures
+    ax = fig.axes[0]
+    assert ax.collections[0].get_clim() == (0.0, 0.6)  # the colour scale starts at 0
+    truth = next(line for line in ax.get_lines() if line.get_label() == "ground truth")
+    assert truth.get_zorder() > ax.collections[0].get_zorder()  # drawn over the estimate
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels[0].startswith("estimate") and "start" in labels
+    assert "[m]" in fig.axes[1].get_ylabel()  # the colourbar's unit
+    assert "stretched" in ax.get_xlabel()  # 3 m wide, 30 m long: equal axes would hide x
 
 
 def test_plot_trajectory_and_training(tmp_path: Path) -> None:

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from examples.kitti import formats
+from examples.kitti import formats, plots
 from examples.kitti.checkpoint import load_checkpoint
 from examples.kitti.cli import add_common_flags, make_parser, progress_bar
 from examples.kitti.dataset import read_rgb
@@ -131,7 +131,16 @@ def depth_grid(
     title: str = "",
     max_rows: int = 4,
 ) -> None:
-    """PNG grid, one row per frame: image | predicted depth | ground truth (inverse depth)."""
+    """PNG grid, one row per frame: image | predicted depth | ground truth.
+
+    Drawn as the demo's depth figure (:mod:`examples.kitti.plots`): inverse depth on one
+    logarithmic colour scale shared by every panel and spanning the shown ground truth's range,
+    a colourbar in metres, pixels without ground truth (the sky) light blue. Each prediction is
+    multiplied by the median-scaling ratio the evaluation gives it under the 80 m cap (the
+    title's numbers): ``median(gt) / median(pred)`` over the valid ground-truth pixels inside
+    the Garg crop, the prediction resized to the ground truth's size -- a ratio over the whole
+    image would count the sky and scale the map wrongly.
+    """
     import cv2
     import matplotlib
 
@@ -140,26 +149,27 @@ def depth_grid(
 
     n = min(max_rows, len(images))
     h, w = images[0].shape[:2]
-    fig, axes = plt.subplots(n, 3, figsize=(3 * 3.4, n * 3.4 * h / w + 0.6), dpi=110, squeeze=False)
-    for i in range(n):
-        gt = cv2.resize(gts[i], (w, h), interpolation=cv2.INTER_NEAREST)
-        valid = gt > 0
-        # Inverse depth with one shared range per row, so the two maps compare directly.
-        scale = np.median(gt[valid]) / max(np.median(preds[i]), 1e-9) if valid.any() else 1.0
-        inv_pred = 1.0 / np.maximum(preds[i] * scale, 1e-3)
-        vmax = np.percentile(1.0 / gt[valid], 95) if valid.any() else np.percentile(inv_pred, 95)
-        inv_gt = np.where(valid, 1.0 / np.maximum(gt, 1e-3), np.nan)
+    gts_shown = [cv2.resize(g, (w, h), interpolation=cv2.INTER_NEAREST) for g in gts[:n]]
+    near, far = plots.depth_range(gts_shown)
+    cmap, norm = plots.depth_scale(near, far)
+    fig, axes = plt.subplots(n, 3, figsize=(3 * 3.4 + 0.9, n * 3.4 * h / w + 0.8), dpi=110,
+                             squeeze=False)
+    for i, gt in enumerate(gts_shown):
+        ratio = evaluate_depth([gts[i]], [preds[i]], cap=CAPS["cap 80 m"]).ratios[0]
         axes[i, 0].imshow(np.clip(images[i], 0, 1))
-        axes[i, 1].imshow(inv_pred, cmap="magma", vmin=0, vmax=vmax)
-        axes[i, 2].imshow(inv_gt, cmap="magma", vmin=0, vmax=vmax, interpolation="nearest")
-        for j in range(3):
-            axes[i, j].set_xticks([])
-            axes[i, j].set_yticks([])
-    for j, t in enumerate(("image", "prediction (median-scaled)", "ground truth")):
+        axes[i, 1].imshow(plots.inverse_depth(preds[i] * ratio), cmap=cmap, norm=norm)
+        im = axes[i, 2].imshow(plots.inverse_depth(gt, gt > 0), cmap=cmap, norm=norm,
+                               interpolation="nearest")
+    for j, t in enumerate(("image", "prediction (median-scaled)",
+                           "ground truth (light blue: none)")):
         axes[0, j].set_title(t, fontsize=9)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    for a in axes.ravel():
+        a.set_xticks([])
+        a.set_yticks([])
+    scale = ("depth, median-scaled to the ground truth per image as evaluated (cap 80 m); "
+             "one colour scale, logarithmic in 1/depth")
+    fig.suptitle(f"{title}\n{scale}" if title else scale, fontsize=9)
+    plots.depth_colorbar(fig, im, near, far)
     fig.savefig(path)
     plt.close(fig)
 

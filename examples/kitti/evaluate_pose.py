@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from examples.kitti import plots
 from examples.kitti.checkpoint import load_checkpoint
 from examples.kitti.cli import add_common_flags, make_parser, progress_bar
 from examples.kitti.dataset import read_rgb
@@ -107,22 +108,46 @@ def predict_sequence(
 def plot_trajectory(
     gt: np.ndarray, aligned: np.ndarray, errors: np.ndarray, path: str | os.PathLike, title: str
 ) -> None:
-    """Top view (x right, z forward) of the ground truth and the Sim(3)-aligned estimate."""
+    """Top view (x right, z forward) of the ground truth and the Sim(3)-aligned estimate.
+
+    The estimate's points are coloured by their position error on a scale from 0 to the largest
+    error (a scale starting at the smallest error would make a uniformly good estimate look
+    bad); the ground truth is drawn over them (:func:`examples.kitti.plots.plot_ground_truth`,
+    thin with a white halo and a start marker) so that it stays visible where the estimate lies
+    on it, the points wider than the line so that they show on both sides. The axes keep the
+    metric aspect unless the drive is narrow (lateral extent under a fifth of the forward one,
+    e.g. a straight street), where equal axes would squeeze the lateral errors to nothing: x is
+    then stretched, as its label says. The estimate's legend entry is neutral grey (its colour
+    is the error, read off the colourbar); the legend sits below the axes, off the data.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
-    fig, ax = plt.subplots(figsize=(5.5, 5.0), dpi=110)
-    ax.plot(gt[:, 0], gt[:, 2], color="0.35", lw=1.5, label="ground truth")
-    sc = ax.scatter(aligned[:, 0], aligned[:, 2], c=errors, cmap="viridis", s=9, label="estimate")
-    ax.plot(aligned[:, 0], aligned[:, 2], color="tab:blue", lw=0.6, alpha=0.5)
+    errors = np.asarray(errors, dtype=float)
+    vmax = float(errors.max()) if errors.size and errors.max() > 0 else 1.0
+    fig, ax = plt.subplots(figsize=(5.5, 5.4), dpi=110)
+    ax.plot(aligned[:, 0], aligned[:, 2], color="0.55", lw=0.6, zorder=1)
+    sc = ax.scatter(aligned[:, 0], aligned[:, 2], c=errors, cmap="viridis", vmin=0.0, vmax=vmax,
+                    s=22, zorder=2)
     fig.colorbar(sc, ax=ax, label="position error after Sim(3) alignment [m]")
-    ax.set_xlabel("x [m]")
+    plots.plot_ground_truth(ax, gt[:, 0], gt[:, 2], lw=1.0)
+    extent = np.ptp(np.concatenate([gt, aligned])[:, [0, 2]], axis=0)
+    if extent.min() >= 0.2 * extent.max():
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x [m] (right)")
+    else:
+        ax.set_xlabel("x [m] (right; stretched: the drive is narrow)")
     ax.set_ylabel("z [m] (forward)")
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
     ax.set_title(title, fontsize=10)
-    ax.legend(loc="best", fontsize=8)
+    estimate = Line2D([], [], color="0.55", lw=0.6, marker="o", ms=3, mfc="0.55", mec="none",
+                      label="estimate (Sim(3)-aligned; colour: error)")
+    handles, _ = ax.get_legend_handles_labels()
+    ax.legend(handles=[estimate, *handles], loc="upper center", bbox_to_anchor=(0.5, -0.13),
+              ncols=3, fontsize=7, frameon=False)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
