@@ -18,7 +18,7 @@ quirk included; ``--gt-duplicates min`` takes the true per-pixel minimum); ``den
 dense depth maps the synthetic generator writes; ``auto`` (default) uses the dense maps where
 they exist and the velodyne scan otherwise.
 
-Writes ``depth_metrics.json`` and ``depth_grid.png`` (rows: image, predicted depth, ground truth)
+Writes ``depth_metrics.json`` and ``depth_grid.png`` (a row per frame: image, depth, ground truth)
 under ``--out`` and prints the table.
 
 The checkpoint is read safely (``weights_only=True``, :mod:`examples.kitti.checkpoint`). A user
