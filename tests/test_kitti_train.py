@@ -424,6 +424,17 @@ def test_resume_refuses_changed_settings(tiny, two_steps, tmp_path, change) -> N
     assert (out / "history.jsonl").read_text() == before  # nothing written
 
 
+def test_resume_from_another_directory_with_a_relative_data_path(tiny, tmp_path,
+                                                                 monkeypatch) -> None:
+    out = tmp_path / "run"
+    monkeypatch.chdir(tiny["dump"].parent)
+    train_mod.train(train_mod.parse_args(_args(Path(tiny["dump"].name), out, "--config",
+                                               "baseline", "--no-tensorboard", "--steps", "1")))
+    monkeypatch.chdir(tmp_path)  # the same data, now named by its absolute path
+    summary = _run(tiny, out, "--steps", "2", "--resume")
+    assert summary["step"] == 2
+
+
 def test_resume_changed_data_is_refused(tiny, two_steps, tmp_path) -> None:
     import shutil
 

@@ -378,6 +378,12 @@ def _check_settings(saved_args: dict[str, Any], args: argparse.Namespace, path: 
     """Refuse to resume a checkpoint written with other settings (unless allowed by name)."""
     defaults = vars(_parser().parse_args(["--data", "."]))  # for checkpoints older than a flag
     old = {n: saved_args.get(n, defaults.get(n)) for n in SETTINGS}
+    if not os.path.isabs(str(old["data"])):
+        # Checkpoints before the absolute path was stored: the run folder's settings.json holds
+        # it (a relative path resolved against today's directory would name another folder).
+        recorded = os.path.join(args.out, "settings.json")
+        if os.path.exists(recorded):
+            old["data"] = json.loads(open(recorded).read()).get("data", old["data"])
     old["data"] = os.path.realpath(str(old["data"]))
     new = settings(args)
     differ = [n for n in SETTINGS if old[n] != new[n] and n not in args.allow_changed]
@@ -745,7 +751,9 @@ class Trainer:
                 "num_scales": self.num_scales,
                 "image_size": self.image_size,
                 "config": dataclasses.asdict(objective_config(a)),
-                "args": vars(a),
+                # The data folder as an absolute path: a relative one would be resolved against
+                # whatever directory a later --resume runs from.
+                "args": {**vars(a), "data": os.path.realpath(a.data)},
             },
             self.ckpt_path,
         )
