@@ -73,6 +73,7 @@ nav:
   - Evaluation: evaluation.md
   - Coming from monodepth2: monodepth2.md
   - What we hand-write and why: handwritten.md
+  - Benchmarks: benchmarks.md
   - KITTI examples:
       - Data formats and synthetic data: kitti_data.md
       - Preparation and matches: kitti_prepare.md
