@@ -383,7 +383,8 @@ def _check_settings(saved_args: dict[str, Any], args: argparse.Namespace, path: 
         # it (a relative path resolved against today's directory would name another folder).
         recorded = os.path.join(args.out, "settings.json")
         if os.path.exists(recorded):
-            old["data"] = json.loads(open(recorded).read()).get("data", old["data"])
+            with open(recorded) as f:
+                old["data"] = json.load(f).get("data", old["data"])
     old["data"] = os.path.realpath(str(old["data"]))
     new = settings(args)
     differ = [n for n in SETTINGS if old[n] != new[n] and n not in args.allow_changed]
