@@ -17,9 +17,14 @@ from __future__ import annotations
 import torch
 
 from geomloss._checks import check_choice, check_mask, check_tensor
-from geomloss.photometric import masked_mean, photometric_error
+from geomloss.photometric import (
+    _photometric_maps,
+    _target_moments,
+    _TargetMoments,
+    masked_mean,
+)
 from geomloss.se3 import se3_inverse
-from geomloss.warp import inverse_warp
+from geomloss.warp import warp_image_and_depth
 
 __all__ = [
     "normalize_depth",
@@ -235,8 +240,8 @@ def multiview_consistency_loss(
     scene only when the motion keeps depths; ``variant="projected"`` replaces it by the exact
     $|\bar D_1^{(3)} - z_3| / (\bar D_1^{(3)} + z_3)$ with $z_3$ the depth of frame
     1's points in frame 3 (as in `depth_consistency_loss`). Each
-    direction resamples the image and the depth of its source frame in **one**
-    `inverse_warp` call (channels stacked). ``M_13`` is that warp's
+    direction resamples the image and the depth of its source frame at the same projections
+    (`warp_image_and_depth`). ``M_13`` is that warp's
     ``valid`` (in bounds and in front of the camera), times ``mask_1`` (``mask_3`` for the
     other direction) when given.
 
@@ -277,33 +282,17 @@ def multiview_consistency_loss(
     check_tensor(T_31, "T_31", ("B", 4, 4), like=image_1, sizes=sizes)
     check_choice(variant, "variant", ("mean_aligned", "projected"))
     check_choice(reduction, "reduction", ("mean", "none"))
-    B, C = sizes["B"], sizes["C"]
+    B = sizes["B"]
     d1 = _check_scale(scale_1, "scale_1", B, image_1) * depth_1
     d3 = _check_scale(scale_3, "scale_3", B, image_1) * depth_3
     extra = [
         None if m is None else check_mask(m, n, image_1, sizes)
         for m, n in ((mask_1, "mask_1"), (mask_3, "mask_3"))
     ]
-    T_13 = se3_inverse(T_31)
-
     maps, total = [], image_1.new_zeros(())
-    for I_t, D_t, I_s, D_s, T_st, m in (
-        (image_1, d1, image_3, d3, T_31, extra[0]),
-        (image_3, d3, image_1, d1, T_13, extra[1]),
-    ):
-        warp = inverse_warp(torch.cat([I_s, D_s], dim=1), D_t, T_st, K)
-        D_w = warp.image[:, C:]
-        w = warp.valid.to(image_1.dtype) if m is None else warp.valid * m
-        if variant == "mean_aligned":
-            depth_err = (D_t - D_w).abs()
-        else:
-            z = warp.projected_depth
-            den = D_w + z
-            ok = warp.valid & (den > 0)  # double-where, as in depth_consistency_loss
-            depth_err = torch.where(
-                ok, (D_w - z).abs() / torch.where(ok, den, torch.ones_like(den)), 0.0
-            )
-        err = photometric_error(I_t, warp.image[:, :C], alpha) + depth_err
+    directions = _multiview_errors(image_1, image_3, d1, d3, T_31, K, alpha, variant)
+    for (err, valid), m in zip(directions, extra, strict=True):
+        w = valid.to(image_1.dtype) if m is None else valid * m
         if reduction == "none":
             maps.append(torch.where(w != 0, err, 0.0) * w)
         else:
@@ -311,3 +300,42 @@ def multiview_consistency_loss(
     if reduction == "none":
         return torch.cat(maps, dim=1)
     return total
+
+
+def _multiview_errors(
+    image_1: torch.Tensor,
+    image_3: torch.Tensor,
+    depth_1: torch.Tensor,
+    depth_3: torch.Tensor,
+    T_31: torch.Tensor,
+    K: torch.Tensor,
+    alpha: float,
+    variant: str,
+    moments: tuple[_TargetMoments | None, _TargetMoments | None] = (None, None),
+) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """The per-pixel error ``(B, 1, H, W)`` of Eq. 9 and the warp's ``valid`` for the directions
+    1 ← 3 and 3 ← 1, of inputs checked by the caller and depths already at the target's scale.
+    ``moments``: the SSIM moments of frames 1 and 3 (``padding="reflect"``), computed here when
+    ``None``; an objective that holds them already passes them in (the same values)."""
+    out = []
+    for I_t, D_t, I_s, D_s, T_st, mom in (
+        (image_1, depth_1, image_3, depth_3, T_31, moments[0]),
+        (image_3, depth_3, image_1, depth_1, se3_inverse(T_31), moments[1]),
+    ):
+        # One geometry for both maps; an image that needs no gradient is sampled apart from the
+        # depth, so that its input gradient is never computed.
+        warp = warp_image_and_depth(I_s, D_s, D_t, T_st, K)
+        if variant == "mean_aligned":
+            depth_err = (D_t - warp.depth).abs()
+        else:
+            z = warp.projected_depth
+            den = warp.depth + z
+            ok = warp.valid & (den > 0)  # double-where, as in depth_consistency_loss
+            depth_err = torch.where(
+                ok, (warp.depth - z).abs() / torch.where(ok, den, torch.ones_like(den)), 0.0
+            )
+        if mom is None:
+            mom = _target_moments(I_t, "reflect")
+        l1, dssim = _photometric_maps(mom, I_t, warp.image, "reflect")
+        out.append((alpha * l1 + (1 - alpha) * dssim + depth_err, warp.valid))
+    return out

@@ -32,17 +32,22 @@ import torch
 import torch.nn.functional as F
 
 from geomloss._checks import check_choice, check_tensor
-from geomloss.consistency import depth_consistency_loss, normalize_depth, scale_ratio
+from geomloss.consistency import (
+    _multiview_errors,
+    depth_consistency_loss,
+    normalize_depth,
+    scale_ratio,
+)
 from geomloss.epipolar import epipolar_loss, reprojection_loss
 from geomloss.masks import _composite_from_magnitude, _image_gradient_magnitude
 from geomloss.photometric import (
-    _ssim_with_target,
+    _photometric_maps,
     _target_moments,
     _TargetMoments,
     masked_mean,
     smoothness_loss,
 )
-from geomloss.se3 import se3_inverse, triplet_pose
+from geomloss.se3 import triplet_pose
 from geomloss.warp import inverse_warp, warp_image_and_depth
 
 __all__ = ["ObjectiveConfig", "ABLATIONS", "TERMS", "snippet_losses"]
@@ -242,16 +247,6 @@ def _targets(config: ObjectiveConfig, images: torch.Tensor) -> _Targets:
         with torch.no_grad():
             magnitude = _image_gradient_magnitude(images[:, 1])
     return _Targets(moments, magnitude)
-
-
-def _photometric_maps(
-    moments: _TargetMoments, target: torch.Tensor, warped: torch.Tensor, padding: str
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """``mean_c |Ĩ − I|`` and ``mean_c clamp((1 − SSIM)/2, 0, 1)`` ``(B, 1, ·, ·)``: the two
-    halves of `geomloss.photometric.photometric_error`, with the target's moments given."""
-    l1 = (warped - target).abs().mean(dim=1, keepdim=True)
-    dssim = ((1 - _ssim_with_target(moments, warped, padding)) / 2).clamp(0, 1)
-    return l1, dssim.mean(dim=1, keepdim=True)
 
 
 def _as_scales(
@@ -464,32 +459,20 @@ def _multiview_term(
     ratios: tuple[torch.Tensor, torch.Tensor],
     targets: _Targets,
 ) -> torch.Tensor:
-    """Eq. 9, bit for bit `geomloss.consistency.multiview_consistency_loss` (the same
-    operations in the same order) at a lower cost: each direction samples the image and the
-    depth of its source frame with `warp_image_and_depth`, which leaves out the image's input
-    gradient (images are data; the stacked ``inverse_warp`` there computes it for every channel),
-    and the SSIM moments of frames 1 and 3 come from ``targets`` (once per call, not per scale).
+    """Eq. 9 as `geomloss.consistency.multiview_consistency_loss` computes it (the same helper),
+    with the SSIM moments of frames 1 and 3 from ``targets`` (once per call, not per scale).
     ``images`` ``(B, 3, C, H, W)``, ``depths`` ``(B, 3, 1, H, W)``, ``ratios`` ``(s_12, s_32)``
     ``(B,)`` each; returns a scalar, the sum of the two directions' masked means."""
     B = images.shape[0]
     d1 = ratios[0].view(B, 1, 1, 1) * depths[:, 0]
     d3 = ratios[1].view(B, 1, 1, 1) * depths[:, 2]
     total = images.new_zeros(())
-    for t, D_t, s, D_s, T_st in ((0, d1, 2, d3, T_31), (2, d3, 0, d1, se3_inverse(T_31))):
-        warp = warp_image_and_depth(images[:, s], D_s, D_t, T_st, K)
-        if config.depth_variant == "mean_aligned":
-            depth_err = (D_t - warp.depth).abs()
-        else:
-            z = warp.projected_depth
-            den = warp.depth + z
-            ok = warp.valid & (den > 0)  # double-where: the ratio sees a positive denominator
-            depth_err = torch.where(
-                ok, (warp.depth - z).abs() / torch.where(ok, den, torch.ones_like(den)), 0.0
-            )
-        l1, dssim = _photometric_maps(targets.moments[t, "reflect"], images[:, t], warp.image,
-                                      "reflect")
-        error = config.alpha * l1 + (1 - config.alpha) * dssim + depth_err
-        total = total + masked_mean(error, warp.valid.to(images.dtype))
+    directions = _multiview_errors(
+        images[:, 0], images[:, 2], d1, d3, T_31, K, config.alpha, config.depth_variant,
+        (targets.moments[0, "reflect"], targets.moments[2, "reflect"]),
+    )  # fmt: skip
+    for error, valid in directions:
+        total = total + masked_mean(error, valid.to(images.dtype))
     return total
 
 

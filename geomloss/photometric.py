@@ -119,6 +119,16 @@ def _ssim_with_target(t: _TargetMoments, y: torch.Tensor, padding: str) -> torch
     return num / den
 
 
+def _photometric_maps(
+    moments: _TargetMoments, target: torch.Tensor, warped: torch.Tensor, padding: str
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``mean_c |Ĩ − I|`` and ``mean_c clamp((1 − SSIM)/2, 0, 1)`` ``(B, 1, ·, ·)``: the two
+    halves of `photometric_error`, with the target's moments given."""
+    l1 = (warped - target).abs().mean(dim=1, keepdim=True)
+    dssim = ((1 - _ssim_with_target(moments, warped, padding)) / 2).clamp(0, 1)
+    return l1, dssim.mean(dim=1, keepdim=True)
+
+
 def photometric_error(
     target: torch.Tensor,
     synthesized: torch.Tensor,
@@ -172,8 +182,7 @@ def photometric_error(
         raise ValueError(
             f"target: padding={padding!r} needs H, W >= {need}, got shape {tuple(target.shape)}"
         )
-    l1 = (synthesized - target).abs().mean(dim=1, keepdim=True)
-    dssim = ((1 - ssim(target, synthesized, padding)) / 2).clamp(0, 1).mean(dim=1, keepdim=True)
+    l1, dssim = _photometric_maps(_target_moments(target, padding), target, synthesized, padding)
     if padding == "reflect":
         return alpha * l1 + (1 - alpha) * dssim
     return F.pad(alpha * l1[..., 1:-1, 1:-1] + (1 - alpha) * dssim, (1, 1, 1, 1))

@@ -16,7 +16,7 @@ from geomloss.consistency import (
     scale_ratio,
 )
 from geomloss.se3 import triplet_pose
-from geomloss.warp import inverse_warp
+from geomloss.warp import inverse_warp, warp_image_and_depth
 from tests.reference import consistency_ref as ref
 
 seeds = st.integers(0, 2**31 - 1)
@@ -188,17 +188,17 @@ def test_multiview_matches_reference(variant, seed, B, H, W):
     np.testing.assert_allclose(loss32.item(), loss_ref, rtol=1e-3, atol=1e-3)
 
 
-def test_multiview_one_warp_per_direction_with_stacked_channels(monkeypatch):
+def test_multiview_one_warp_per_direction(monkeypatch):
     calls = []
 
-    def counting(source, *a, **k):
-        calls.append(source.shape[1])
-        return inverse_warp(source, *a, **k)
+    def counting(image, depth_source, *a, **k):
+        calls.append((image.shape[1], depth_source.shape[1]))
+        return warp_image_and_depth(image, depth_source, *a, **k)
 
-    monkeypatch.setattr(consistency, "inverse_warp", counting)
+    monkeypatch.setattr(consistency, "warp_image_and_depth", counting)
     I1, I3, D1, D3, T31, K, s1, s3 = random_triplet(0, 2, 5, 6)
     multiview_consistency_loss(*[t64(x) for x in (I1, I3, D1, D3, T31, K)])
-    assert calls == [4, 4]  # RGB + depth, once per direction
+    assert calls == [(3, 1), (3, 1)]  # image and depth at one geometry, once per direction
 
 
 def test_multiview_masks_and_scalar_scales():

@@ -71,11 +71,11 @@ def test_multiview_term_equals_multiview_consistency_loss(variant: str) -> None:
         loss.backward()
         results.append((loss.detach(), d.grad, v.grad))
     (a, *ga), (b, *gb) = results
+    # One helper computes both, with the target moments shared or recomputed: the same
+    # operations in the same order, so values and gradients are equal bit for bit.
     assert torch.equal(a, b)
-    # The image and the depth are sampled by two grid_sample calls instead of one stacked call:
-    # the grid's gradient is the sum of the two calls', which moves it by rounding only.
     for x, y in zip(ga, gb, strict=True):
-        torch.testing.assert_close(x, y, rtol=0, atol=1e-13 * y.abs().max().item())
+        assert torch.equal(x, y)
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
