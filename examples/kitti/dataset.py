@@ -301,11 +301,14 @@ class SnippetDataset(Dataset):
 
     def __getitem__(self, index: int) -> dict:
         item = self._load(index)
-        if not self.augment:
-            return item
-        g = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch * 7_919 + index)
-        if self.color and float(torch.rand(1, generator=g)) < self.p_color:
-            item["images"] = self._color(item["images"], g)
-        if self.flip and float(torch.rand(1, generator=g)) < self.p_flip:
-            item = flip_snippet(item, self.flip_about)
+        if self.augment:
+            g = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch * 7_919 + index)
+            if self.color and float(torch.rand(1, generator=g)) < self.p_color:
+                item["images"] = self._color(item["images"], g)
+            if self.flip and float(torch.rand(1, generator=g)) < self.p_flip:
+                item = flip_snippet(item, self.flip_about)
+        # The decoded frames are a permuted (channels-last) view, and the jitter's output keeps
+        # or drops that layout: a contiguous batch makes the networks' CPU step 13-19 % faster
+        # than the permuted one (benchmarks/bench_cpu_step.py), whatever the weights' layout.
+        item["images"] = item["images"].contiguous()
         return item

@@ -539,10 +539,6 @@ class Trainer:
         np.random.seed(a.seed)  # noqa: NPY002
         random.seed(a.seed)
         self.model = model_from_settings(vars(a), self.num_scales, a.pretrained).to(self.device)
-        if self.device.type == "cpu":
-            # oneDNN's convolutions skip a weight and activation reorder per call in channels-last
-            # layout: 6-7 % less time per step at the demo's sizes (1 thread, both objective rows).
-            self.model.to(memory_format=torch.channels_last)
         self.net: torch.nn.Module = self.model
         if self.distributed:
             ids = [self.device.index] if self.device.type == "cuda" else None
