@@ -8,22 +8,27 @@
   with the same L1 mix.
 
 B = 4, 3×128×416, float32, reflect padding, gradient with respect to the synthesized image only
-(the target is a fixed frame, as in training). Interleaved in one process; medians.
+(the target is a fixed frame, as in training). Interleaved in one process; medians and 10th
+percentiles.
 
-Run: ``python benchmarks/bench_photometric.py [repeats] [--threads N]``.
+Run: ``python benchmarks/bench_photometric.py [repeats] [--threads N] [--clock wall|cpu]``;
+writes its section of ``benchmarks/RESULTS.md``.
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
+import sys
 from collections.abc import Callable
+from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 
-from geomloss.photometric import C1, C2, photometric_error
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _results as R  # noqa: E402
+
+from geomloss.photometric import C1, C2, photometric_error  # noqa: E402
 
 B, C, H, W = 4, 3, 128, 416
 ALPHA = 0.15
@@ -69,7 +74,8 @@ def monodepth2_error(target: torch.Tensor, synthesized: torch.Tensor) -> torch.T
     return _mix(target, synthesized, num / den)
 
 
-def run(repeats: int) -> dict[str, float]:
+def run(repeats: int, clock: str = "wall") -> dict[str, list[float]]:
+    """Seconds per forward+backward of each implementation, interleaved."""
     g = torch.Generator().manual_seed(0)
     target = torch.rand(B, C, H, W, generator=g)
     synthesized = torch.rand(B, C, H, W, generator=g)
@@ -83,35 +89,35 @@ def run(repeats: int) -> dict[str, float]:
         err = (fn(target, synthesized) - reference).abs().max().item()
         assert err < 1e-5, f"{name} differs from photometric_error by {err}"
 
-    def step(fn: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]) -> None:
-        fn(target, synthesized.detach().requires_grad_()).mean().backward()
+    def step(fn: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]) -> Callable[[], None]:
+        return lambda: fn(target, synthesized.detach().requires_grad_()).mean().backward()
 
-    for fn in cases.values():
-        step(fn)
-        step(fn)
-    times: dict[str, list[float]] = {k: [] for k in cases}
-    for _ in range(repeats):
-        for name, fn in cases.items():
-            t0 = time.perf_counter()
-            step(fn)
-            times[name].append(time.perf_counter() - t0)
-    return {k: statistics.median(v) for k, v in times.items()}
+    return R.time_interleaved({name: step(fn) for name, fn in cases.items()}, repeats,
+                              warmup=2, clock=clock)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("repeats", nargs="?", type=int, default=50)
-    parser.add_argument("--threads", type=int, default=2)
-    args = parser.parse_args()
+    R.add_common_arguments(parser)
+    args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    med = run(args.repeats)
-    print(
-        f"photometric error (L1 + SSIM, reflect), forward+backward, B={B}, {C}x{H}x{W} float32, "
-        f"cpu, {torch.get_num_threads()} threads, median of {args.repeats}"
-    )
-    base = med["geomloss photometric_error"]
-    for name, t in med.items():
-        print(f"  {name:<28} {1e3 * t:7.2f} ms   geomloss / this = {base / t:.2f}")
+    say = R.Report()
+    say(f"photometric error (L1 + SSIM, reflect), forward+backward, B={B}, {C}x{H}x{W} float32, "
+        f"cpu, {torch.get_num_threads()} threads, {args.repeats} interleaved repeats, "
+        f"{args.clock} clock")
+    times = run(args.repeats, clock=args.clock)
+    med = {k: R.median_ms(v) for k, v in times.items()}
+    p10 = {k: R.p10_ms(v) for k, v in times.items()}
+    say()
+    say("| case | median ms | p10 ms | geomloss / this (median) | geomloss / this (p10) |")
+    say("|---|---|---|---|---|")
+    ours = "geomloss photometric_error"
+    for name in med:
+        say(f"| {name} | {med[name]:.2f} | {p10[name]:.2f} | {med[ours] / med[name]:.2f}× | "
+            f"{p10[ours] / p10[name]:.2f}× |")
+    R.write_section("bench_photometric", "Photometric error (`bench_photometric.py`)",
+                    say.text(), path=args.results)
 
 
 if __name__ == "__main__":

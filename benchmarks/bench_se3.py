@@ -1,26 +1,31 @@
 """Forward+backward timing of geomloss.se3.se3_exp / se3_log against kornia's Se3 (CPU, float32).
 
-All cases run interleaved in one process (case A, case B, ... then again), so machine drift
-affects every case alike; the medians of many repeats are compared. kornia is measured twice:
-on its native representation (quaternion + translation, what ``Se3.exp`` returns and
-``Se3(q, t).log()`` consumes) and on 4x4 matrices, the representation geomloss works in
-(``Se3.exp(xi).matrix()`` and ``Se3.from_matrix(T).log()``).
+All cases run interleaved in one process (case A, case B, ..., then in reverse order), so
+machine drift affects every case alike; the medians (and 10th percentiles) of many repeats are
+compared. kornia is measured twice: on its native representation (quaternion + translation,
+what ``Se3.exp`` returns and ``Se3(q, t).log()`` consumes) and on 4x4 matrices, the
+representation geomloss works in (``Se3.exp(xi).matrix()`` and ``Se3.from_matrix(T).log()``).
 
 Usage::
 
-    OMP_NUM_THREADS=1 python benchmarks/bench_se3.py [--repeats 200] [--n 65536]
+    python benchmarks/bench_se3.py [--repeats 200] [--n 65536] [--threads 1] [--clock cpu]
+
+Writes its section of ``benchmarks/RESULTS.md``.
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
+import sys
 from collections.abc import Callable
+from pathlib import Path
 
 import torch
 
-from geomloss import se3
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _results as R  # noqa: E402
+
+from geomloss import se3  # noqa: E402
 
 N_DEFAULT = 65536
 
@@ -75,52 +80,56 @@ def _cases(n: int) -> dict[str, tuple[str, Callable[[], None]]]:
     }
 
 
-def run(repeats: int, n: int = N_DEFAULT) -> list[dict]:
-    """Median forward+backward time of each case, interleaved, with the ratio to geomloss.
+def run(repeats: int, n: int = N_DEFAULT, clock: str = "wall") -> list[dict]:
+    """Forward+backward time of each case, interleaved, with the ratio to geomloss.
 
     Returns one dict per case: ``name``, ``group`` (``"exp"`` / ``"log"``), ``n``,
-    ``median_ms``, ``ratio`` (geomloss time / this case's time: the target is ``<= 0.5``
-    against the kornia rows, i.e. geomloss at least twice as fast), ``repeats``.
+    ``median_ms``, ``p10_ms``, ``ratio`` (geomloss median / this case's median: the target is
+    ``<= 0.5`` against the kornia rows, i.e. geomloss at least twice as fast), ``ratio_p10``
+    (the same with the 10th percentiles), ``repeats``.
     """
     cases = _cases(n)
-    times: dict[str, list[float]] = {name: [] for name in cases}
-    for _, fn in cases.values():  # warm-up (allocator, first-call dispatch)
-        for _ in range(3):
-            fn()
-    for _ in range(repeats):
-        for name, (_, fn) in cases.items():
-            t0 = time.perf_counter()
-            fn()
-            times[name].append(time.perf_counter() - t0)
-    med = {name: statistics.median(v) * 1e3 for name, v in times.items()}
-    ours = {"exp": med["geomloss se3_exp"], "log": med["geomloss se3_log"]}
+    times = R.time_interleaved({name: fn for name, (_, fn) in cases.items()}, repeats,
+                               clock=clock)
+    med = {name: R.median_ms(v) for name, v in times.items()}
+    p10 = {name: R.p10_ms(v) for name, v in times.items()}
+    ours = {"exp": "geomloss se3_exp", "log": "geomloss se3_log"}
     return [
         {
             "name": name,
             "group": group,
             "n": n,
             "median_ms": med[name],
-            "ratio": ours[group] / med[name],
+            "p10_ms": p10[name],
+            "ratio": med[ours[group]] / med[name],
+            "ratio_p10": p10[ours[group]] / p10[name],
             "repeats": repeats,
         }
         for name, (group, _) in cases.items()
     ]
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=200)
     parser.add_argument("--n", type=int, default=N_DEFAULT)
-    args = parser.parse_args()
-    rows = run(args.repeats, args.n)
-    print(
-        f"forward+backward, N={args.n}, float32, CPU, {torch.get_num_threads()} thread(s), "
-        f"median of {args.repeats} interleaved repeats"
-    )
-    print(f"{'case':36s} {'median ms':>10s} {'geomloss / case':>16s}")
+    R.add_common_arguments(parser)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    rows = run(args.repeats, args.n, clock=args.clock)
+    say = R.Report()
+    say(f"SE(3) maps, forward+backward, N={args.n}, float32, cpu, {torch.get_num_threads()} "
+        f"threads, {args.repeats} interleaved repeats, {args.clock} clock")
+    say()
+    say("| case | median ms | p10 ms | geomloss / case (median) | geomloss / case (p10) |")
+    say("|---|---|---|---|---|")
     for r in rows:
-        print(f"{r['name']:36s} {r['median_ms']:10.3f} {r['ratio']:16.3f}")
-    print("target: geomloss / kornia <= 0.5 for se3_exp and se3_log")
+        say(f"| {r['name']} | {r['median_ms']:.2f} | {r['p10_ms']:.2f} | {r['ratio']:.2f}× | "
+            f"{r['ratio_p10']:.2f}× |")
+    say()
+    say("target: geomloss / kornia <= 0.5 for se3_exp and se3_log (geomloss at least twice as "
+        "fast)")
+    R.write_section("bench_se3", "SE(3) maps (`bench_se3.py`)", say.text(), path=args.results)
 
 
 if __name__ == "__main__":

@@ -111,7 +111,7 @@ def _image_gradient_magnitude(image: torch.Tensor) -> torch.Tensor:
     if min(image.shape[-2:]) < 2:
         raise ValueError(f"image: expected H, W >= 2, got shape {tuple(image.shape)}")
     gray = image.mean(dim=1, keepdim=True)
-    # Slices instead of torch.gradient, which is ~10x slower on the CPU for the same numbers.
+    # Slices instead of torch.gradient, which is much slower on the CPU for the same numbers.
     gx = torch.cat(
         [
             gray[..., :, 1:2] - gray[..., :, 0:1],

@@ -107,9 +107,9 @@ def _ssim_with_target(t: _TargetMoments, y: torch.Tensor, padding: str) -> torch
         y = F.pad(y, (1, 1, 1, 1), mode="reflect")
     # Each moment gets its own box filter instead of one convolution over the stacked
     # [x, y, x², y², xy]: the moments of x alone then carry no gradient when x is a fixed target
-    # image, so the backward pass touches three moments, not five. With the separable sums of
-    # shifted views this is 1.4–2.4× faster forward+backward on the CPU than one depthwise
-    # convolution of the stacked moments (benchmarks/bench_photometric.py).
+    # image, so the backward pass touches three moments, not five; and the separable sums of
+    # shifted views have a backward of plain additions, where a depthwise convolution's is a slow
+    # generic kernel on the CPU (benchmarks/bench_photometric.py times both).
     mu_y, e_yy, e_xy = _box3(y), _box3(y * y), _box3(t.padded * y)
     mu_yy, mu_xy = mu_y * mu_y, t.mu_x * mu_y
     # The denominator is ≥ c1·(c2 − rounding) > 0 for images in [0, 1]: E[x²] − μ² can only go
