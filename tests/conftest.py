@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import pytest
 import torch
@@ -37,6 +38,14 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     torch.set_num_threads(1)
 else:
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+
+# The sdist ships the library's tests (MANIFEST.in) without examples/ and docs/: a test that also
+# needs one of those is marked needs_clone and skipped there. An unpacked sdist is told from a clone
+# by its PKG-INFO at the root, so that in a clone a missing file still fails the test.
+IN_SDIST = (Path(__file__).resolve().parents[1] / "PKG-INFO").is_file()
+needs_clone = pytest.mark.skipif(
+    IN_SDIST, reason="needs a clone's examples/ or docs/ (not in the sdist)"
+)
 
 # Absolute / relative tolerances keyed by dtype, as kornia's tests do.
 TOLERANCES = {

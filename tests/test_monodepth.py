@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from geomloss.monodepth import MinReprojection, disp_to_depth, min_reprojection_error
 from geomloss.photometric import photometric_error
+from tests.conftest import needs_clone
 from tests.reference import monodepth2_ref as md2
 from tests.reference.monodepth_ref import min_reprojection_ref
 
@@ -404,6 +405,7 @@ def _monodepth2_batch(seed: int, B: int = 2, H: int = 16, W: int = 32, scales=(0
     return inputs, outputs, poses
 
 
+@needs_clone  # the page is docs/monodepth2.md
 def test_docs_page_warp_equals_monodepth2s_generate_images_pred():
     ns = _page_namespace()
     B, H, W, scales = 2, 16, 32, (0, 1, 2, 3)
@@ -437,6 +439,7 @@ def test_docs_page_warp_equals_monodepth2s_generate_images_pred():
                 torch.testing.assert_close(outputs[("color", f, scale)], want, atol=atol, rtol=0)
 
 
+@needs_clone  # the page is docs/monodepth2.md
 def test_docs_page_loss_equals_monodepth2s_compute_losses():
     ns = _page_namespace()
     B, H, W, scales = 2, 16, 32, (0, 1, 2, 3)

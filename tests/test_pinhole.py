@@ -140,7 +140,8 @@ def _blob_centroid(image: np.ndarray) -> tuple[float, float]:
 )
 def test_scale_intrinsics_against_an_actual_resize(factor, method):
     """Render a point's image (a wide Gaussian blob), resize it, find the blob again."""
-    import cv2
+    if method.startswith("cv2"):
+        cv2 = pytest.importorskip("cv2")  # an "examples" extra (as in test_metrics_depth)
 
     H, W = 96, 128
     K = torch.tensor([[90.0, 0.0, 61.3], [0.0, 85.0, 49.1], [0.0, 0.0, 1.0]], dtype=torch.float64)

@@ -13,6 +13,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from geomloss.metrics import trajectory_io as io
+from tests.conftest import needs_clone
 from tests.reference import metrics_ref as ref
 
 
@@ -129,6 +130,7 @@ def test_writers_bad_input() -> None:
         assert io.read_tum(path)[1].shape == (1, 4, 4)
 
 
+@needs_clone  # examples/trajectory_ape.py
 def test_trajectory_ape_script_end_to_end(capsys: pytest.CaptureFixture[str]) -> None:
     # The user-facing tool on synthetic files: a Sim(3)-transformed copy of a ground truth has
     # zero APE and the inverse scale, in both formats; the plot is written.
@@ -162,6 +164,7 @@ def test_trajectory_ape_script_end_to_end(capsys: pytest.CaptureFixture[str]) ->
         assert "bad.txt:1:" in capsys.readouterr().err
 
 
+@needs_clone  # examples/trajectory_ape.py
 def test_trajectory_ape_plot_shows_the_truth_and_every_error(tmp_path: Path) -> None:
     # The colour scale covers the largest error (not the segments' averages below it), and the
     # ground truth is drawn over the estimate (it used to vanish under the thicker line).
