@@ -434,3 +434,62 @@ def test_numpy_arguments_are_type_errors_naming_them():
         normalize_depth(d.numpy())
     with pytest.raises(TypeError, match="scale"):
         depth_consistency_loss(d, d, d > 0, scale=np.ones(1))
+
+
+# ----------------------------------------------------------------------------- mutation kills
+# The projected variant's ratio |D~ - z_s| / (D~ + z_s) is filled with 0 where D~ + z_s <= 0
+# (a negative sampled depth; a double-where keeps the division away from it). The draws above
+# have positive depths only, so the fill value and the comparison were never exercised. Kills
+# `torch.where(ok, ratio, 0.0)` -> `1.0`, `den > 0` -> `den > 1` / `den >= 0`, in
+# depth_consistency_loss and in _multiview_errors.
+def test_depth_consistency_projected_fill_where_the_denominator_is_not_positive():
+    # per pixel (D~, z_s): den < 0, den == 0, 0 < den < 1, den > 1; the same again with a
+    # negative z_s; then two pixels outside the mask (den == 0 and den > 0)
+    dw = t64([[-3.0, -2.0, 0.3, 2.0], [1.0, 4.0, 0.9, 6.0], [-1.0, 0.7, 0.5, 1.5]])
+    zs = t64([[1.0, 2.0, 0.2, 3.0], [-4.0, -4.0, -0.5, -1.0], [1.0, 0.4, 0.25, 2.5]])
+    dw, zs = dw.view(1, 1, 3, 4).requires_grad_(), zs.view(1, 1, 3, 4).requires_grad_()
+    dt = torch.ones_like(dw)
+    mask = torch.ones(1, 1, 3, 4, dtype=torch.bool)
+    mask[0, 0, 2, :2] = False
+    den = (dw + zs).detach()
+    want = torch.where(den > 0, (dw - zs).detach().abs() / den.abs(), 0.0) * mask
+    assert int(((den <= 0) & mask).sum()) == 4 and int(((den > 0) & (den < 1) & mask).sum()) == 3
+    got = depth_consistency_loss(dt, dw, mask, "projected", projected_depth=zs, reduction="none")
+    torch.testing.assert_close(got, want, rtol=1e-15, atol=0)
+    loss_ref, map_ref = ref.depth_consistency_ref(dt.numpy(), dw.detach().numpy(), mask.numpy(),
+                                                  "projected", zs=zs.detach().numpy())
+    np.testing.assert_allclose(got.detach().numpy(), map_ref, rtol=1e-15)
+    loss = depth_consistency_loss(dt, dw, mask, "projected", projected_depth=zs)
+    np.testing.assert_allclose(loss.item(), loss_ref, rtol=1e-15)
+    grads = torch.autograd.grad(loss, (dw, zs))
+    for g in grads:
+        assert torch.isfinite(g).all()
+        assert (g[(den <= 0) | ~mask] == 0).all()  # no gradient where the fill is used
+        assert (g[(den > 0) & mask] != 0).all()
+
+
+@pytest.mark.parametrize("pose", ["random", "identity"])
+def test_multiview_projected_fill_where_the_denominator_is_not_positive(pose):
+    I1, I3, D1, D3, T31, K, _, _ = random_triplet(21, 1, 6, 9)
+    if pose == "identity":  # K K^-1 = I exactly: D~ = D_3 and z_s = D_1 to the bit
+        T31, K = np.eye(4)[None], np.array([[[8.0, 0.0, 4.0], [0.0, 8.0, 2.5], [0, 0, 1]]])
+    D1 = np.full_like(D1, 3.0)
+    # frame 3's depth in column blocks: far negative (D~ + z_s < 0 in 1 <- 3), -D_1 (D~ + z_s
+    # = 0 at the identity), negative near -z_s (0 < D~ + z_s < 1), positive (the generic
+    # case); 3 <- 1 is then invalid on the negative part (a point behind its own camera)
+    D3[..., :2], D3[..., 2:4], D3[..., 4:6], D3[..., 6:] = -8.0, -3.0, -2.5, 4.0
+    args = [t64(x) for x in (I1, I3, D1, D3, T31, K)]
+    warp = warp_image_and_depth(args[1], args[3], args[2], args[4], args[5])
+    den = warp.depth + warp.projected_depth
+    assert int((warp.valid & (den < 0)).sum()) >= 6
+    assert int((warp.valid & (den > 0) & (den < 1)).sum()) >= 6
+    if pose == "identity":
+        assert int((warp.valid & (den == 0)).sum()) == 12
+    ones = np.ones(1)
+    loss_ref, maps_ref = ref.multiview_ref(I1, I3, D1, D3, T31, K, ones, ones, variant="projected")
+    maps = multiview_consistency_loss(*args, variant="projected", reduction="none")
+    np.testing.assert_allclose(maps.numpy(), maps_ref, rtol=1e-7, atol=1e-9)
+    xs = [x.clone().requires_grad_() for x in args[:5]]
+    loss = multiview_consistency_loss(*xs, args[5], variant="projected")
+    np.testing.assert_allclose(loss.item(), loss_ref, rtol=1e-7, atol=1e-9)
+    assert all(torch.isfinite(g).all() for g in torch.autograd.grad(loss, xs))

@@ -499,3 +499,40 @@ def test_empty_batch_and_numpy_arguments():
         reprojection_loss(m, v, D, Tt, Kt.numpy())
     with pytest.raises(TypeError, match="valid"):
         reprojection_loss(m, v.numpy(), D, Tt, Kt)
+
+
+# Mutation kills: every other test samples 24 x 32 maps, where 2 / max(H - 1, 1) is 2 / (H - 1)
+# whatever the guard; on one- and two-row (or -column) maps the guard and the normalisation
+# decide the value. Kills `max(H - 1, 1)` -> `max(H - 1, 2)` (or `1.01`, or `0`: a division
+# by zero) in _bilinear_at, and the same for W.
+DEPTH = [[2.0, 4.0, 8.0], [6.0, 10.0, 12.0]]  # cut to (H, W), or transposed for H = 3
+
+
+@pytest.mark.parametrize(
+    "shape, points",
+    [
+        # (H, W) and [(x, y, hand-computed bilinear depth)]
+        ((1, 3), [(0.5, 0.0, 3.0), (1.75, 0.0, 7.0), (1.25, 0.4, 5.0), (2.0, -0.3, 8.0)]),
+        ((2, 3), [(0.5, 0.25, 0.75 * 3.0 + 0.25 * 8.0), (2.0, 1.0, 12.0), (0.0, 0.5, 4.0),
+                  (1.5, 0.75, 0.25 * 6.0 + 0.75 * 11.0), (1.0, 1.2, 10.0)]),
+        ((3, 1), [(0.0, 0.5, 3.0), (0.4, 1.75, 7.0), (-0.2, 2.0, 8.0)]),
+        ((3, 2), [(0.25, 0.5, 0.75 * 3.0 + 0.25 * 8.0), (1.0, 2.0, 12.0),
+                  (0.75, 1.5, 0.25 * 6.0 + 0.75 * 11.0)]),
+    ],
+)
+def test_reprojection_samples_one_and_two_row_depth_maps(shape, points):
+    # R = I, t = (1, 0, 0): the target match re-projects fx·1/D px to the right of itself, so
+    # the residual against p_s = p_t is fx / D and reads back the sampled depth D exactly.
+    h, w = shape
+    grid = torch.tensor(DEPTH, dtype=torch.float64)
+    depth = (grid if h <= 2 else grid.t())[:h, :w].reshape(1, 1, h, w)
+    fx = 10.0
+    K = torch.tensor([[fx, 0.0, 0.5], [0.0, 12.0, 0.5], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    T = torch.eye(4, dtype=torch.float64)[None]
+    T[0, 0, 3] = 1.0
+    pt = torch.tensor([[[x, y] for x, y, _ in points]], dtype=torch.float64)
+    m = torch.cat([pt, pt], -1)
+    valid = torch.ones(1, len(points), dtype=torch.bool)
+    r = reprojection_loss(m, valid, depth, T, K, reduction="none")
+    want = torch.tensor([[fx / d for *_, d in points]], dtype=torch.float64)
+    torch.testing.assert_close(r, want, rtol=1e-12, atol=0)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -740,3 +741,110 @@ def test_pose_from_axis_angle_bad_inputs():
         se3.pose_from_axis_angle(w, torch.zeros(3, 3))
     with pytest.raises(TypeError, match="invert"):
         se3.pose_from_axis_angle(w, t, invert=1)
+
+
+# --------------------------------------------------------------------------------------------
+# Series coefficients where the series is selected, up to the switch (mutation kills)
+# --------------------------------------------------------------------------------------------
+# The regimes above reach theta**2 <= 0.01 in float64 and check float32 only to 1e-4, so a
+# changed coefficient of the V^-1 series (`_vinv_coefficient`), of the A, B, C series (`_abc`)
+# or of so3_log's theta / sin(theta) series went unnoticed. Here each is compared with the
+# exact function (its Taylor series summed in rational arithmetic at the input's exact value)
+# on the series side of the switch, up to it: float64 theta**2 in [0.01, 0.1), float32 just
+# below 1, with the tolerance of the series' truncation (its first omitted term) plus a few
+# ulps. Kills e.g. `(1 / 47900160)` -> `(1 / 48379161.6)` in the V^-1 series and
+# `(5 / 112)` -> `(5 / 113.12)` in so3_log's.
+
+
+def _taylor(coefficient, x: float, terms: int = 40) -> Fraction:
+    """sum_k coefficient(k) x**k, exactly (x is converted exactly; 40 terms: far below eps)."""
+    xf = Fraction(x)
+    return sum((coefficient(k) * xf**k for k in range(terms)), Fraction(0))
+
+
+def _a_k(k: int) -> Fraction:  # sin t / t
+    return Fraction((-1) ** k, math.factorial(2 * k + 1))
+
+
+def _b_k(k: int) -> Fraction:  # (1 - cos t) / t**2
+    return Fraction((-1) ** k, math.factorial(2 * k + 2))
+
+
+def _c_k(k: int) -> Fraction:  # (t - sin t) / t**3
+    return Fraction((-1) ** k, math.factorial(2 * k + 3))
+
+
+def _asin_k(k: int) -> Fraction:  # asin(u) / u in y = u**2 (so3_log: theta / sin theta)
+    return Fraction(math.factorial(2 * k), 4**k * math.factorial(k) ** 2 * (2 * k + 1))
+
+
+def _vinv_d(x: float) -> Fraction:
+    """D = (1 - (t/2) cot(t/2)) / t**2 = (1 - A / (2 B)) / t**2, exactly at t**2 = x."""
+    return (1 - _taylor(_a_k, x) / (2 * _taylor(_b_k, x))) / Fraction(x)
+
+
+def _d_k(k: int) -> Fraction:
+    """Taylor coefficients of D (Bernoulli numbers): 1/12, 1/720, 1/30240, ..."""
+    # D = sum_n (-1)**(n+1) B_2n x**(n-1) / (2n)!, B_2n from the Akiyama-Tanigawa recurrence.
+    n = 2 * (k + 1)
+    a = [Fraction(1, m + 1) for m in range(n + 1)]
+    for m in range(n + 1):
+        for j in range(m, 0, -1):
+            a[j - 1] = j * (a[j - 1] - a[j])
+    return (-1) ** (k + 2) * a[0] / math.factorial(n)
+
+
+SERIES_RANGES = {torch.float64: (0.01, 0.1), torch.float32: (0.9, 1.0)}
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_se3_series_coefficients_up_to_the_switch(dtype):
+    lo, hi = SERIES_RANGES[dtype]
+    assert hi == se3._theta2_switch(dtype)
+    below = torch.tensor([hi], dtype=dtype).nextafter(torch.zeros(1, dtype=dtype))  # the last
+    theta2 = torch.cat([torch.linspace(lo, hi, 41, dtype=torch.float64)[:-1].to(dtype), below])
+    sw = se3._Switch(theta2)
+    assert bool(sw.m.all())  # all on the series side
+    a, b, c = se3._abc(sw)
+    got = {"A": a, "B": b, "C": c, "D": se3._vinv_coefficient(sw)}
+    exact = {"A": (lambda x: _taylor(_a_k, x), _a_k), "B": (lambda x: _taylor(_b_k, x), _b_k),
+             "C": (lambda x: _taylor(_c_k, x), _c_k), "D": (_vinv_d, _d_k)}
+    eps = torch.finfo(dtype).eps
+    assert _d_k(0) == Fraction(1, 12) and _d_k(4) == Fraction(1, 47900160)
+    for name, (function, coefficient) in exact.items():
+        for x, value in zip(theta2.tolist(), got[name].tolist(), strict=True):
+            want = function(x)
+            # five terms are summed: the error is about the sixth term, plus rounding
+            tol = 1.5 * abs(coefficient(5)) * x**5 + 4 * eps * abs(float(want))
+            assert abs(value - want) <= tol, (name, dtype, x, value, float(want), tol)
+
+
+SO3_LOG_RANGES = {torch.float64: (1e-4, 1e-3), torch.float32: (0.03, 0.05)}
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_so3_log_series_up_to_the_switch(dtype):
+    lo, hi = SO3_LOG_RANGES[dtype]
+    assert hi == se3._log_switch(dtype)
+    rng = np.random.default_rng(11)
+    sin2 = np.linspace(lo, hi, 41)[:-1]
+    axis = rng.normal(size=(sin2.size, 3))
+    axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+    R = _t(ref.so3_exp_ref(axis * np.arcsin(np.sqrt(sin2))[:, None]), dtype)
+    got = se3.so3_log(R).double().numpy()
+    eps = torch.finfo(dtype).eps
+    n_series = 0
+    for Rk, wk in zip(R.double().numpy(), got, strict=True):
+        s = [Fraction(float(Rk[2, 1])) - Fraction(float(Rk[1, 2])),
+             Fraction(float(Rk[0, 2])) - Fraction(float(Rk[2, 0])),
+             Fraction(float(Rk[1, 0])) - Fraction(float(Rk[0, 1]))]
+        s = [v / 2 for v in s]
+        y = float(sum(v * v for v in s))  # sin**2 theta of the rounded matrix
+        if y >= hi:  # rounding may push a point over the switch (the closed form's case)
+            continue
+        n_series += 1
+        f = _taylor(_asin_k, y)
+        want = np.array([float(f * v) for v in s])
+        tol = 1.5 * float(_asin_k(5)) * y**5 + 8 * eps * np.linalg.norm(want)
+        np.testing.assert_array_less(np.abs(wk - want), tol)
+    assert n_series >= 35

@@ -544,3 +544,68 @@ def test_warp_image_and_depth_bad_inputs_name_the_argument():
         warp_image_and_depth(image, d, d, T, torch.eye(3).repeat(3, 1, 1))
     with pytest.raises(ValueError, match="padding"):
         warp_image_and_depth(image, d, d, T, K, padding="mirror")
+
+
+# --------------------------------------------------------------------------------------------
+# Mutation kills: the losses combine outputs, and the border is exact
+# --------------------------------------------------------------------------------------------
+
+
+def test_gradcheck_of_a_loss_on_every_output_at_once():
+    # gradcheck differentiates one output at a time, so the hand-written backward never got
+    # ∂L/∂pixels (or ∂L/∂grid) and ∂L/∂z together; a loss on both (the projected depth
+    # consistency term next to the photometric one) does. Kills `a_z = a_z + g_z` ->
+    # `a_z = a_z - g_z` in _WarpGeometry.backward.
+    source, depth, T, K_t, K_s = _problem(17, 2, 2, 3, 4, 4, 5)
+    depth_s = np.random.default_rng(18).uniform(1.0, 10.0, (2, 1, 4, 5))
+    g = torch.Generator().manual_seed(19)
+    w_image, w_depth, w_pixels, w_z = (
+        torch.randn(shape, generator=g, dtype=torch.float64)
+        for shape in ((2, 2, 3, 4), (2, 1, 3, 4), (2, 2, 3, 4), (2, 1, 3, 4))
+    )
+    xs = [t(x, torch.float64).requires_grad_() for x in (source, depth_s, depth, T, K_t, K_s)]
+
+    def on_both(b: ImageDepthWarp) -> torch.Tensor:
+        return ((b.image * w_image).sum() + (b.depth * w_depth).sum()
+                + (b.projected_depth * w_z).sum())
+
+    def loss(source, depth_s, depth, T, K_t, K_s):
+        a = inverse_warp(source, depth, T, K_t, K_s)
+        b = warp_image_and_depth(source, depth_s, depth, T, K_t, K_s)
+        return ((a.image * w_image).sum() + (a.projected_depth * w_z).sum()
+                + (a.pixels * w_pixels).sum() + on_both(b))
+
+    def training(depth_s, depth, T):  # the image is data
+        image, K_t, K_s = (x.detach() for x in (xs[0], xs[4], xs[5]))
+        return on_both(warp_image_and_depth(image, depth_s, depth, T, K_t, K_s))
+
+    assert torch.autograd.gradcheck(loss, tuple(xs))
+    assert torch.autograd.gradcheck(training, tuple(xs[1:4]))
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_valid_border_is_the_image_edge_plus_exactly_the_slack(axis):
+    # valid: p_s in [0, W_s - 1] x [0, H_s - 1] widened by the documented 1e-3 px slack, no
+    # more. A sideways shift of every point by delta (x_s = x_t + fx·tx/z) puts the last (or
+    # the first) column or row just inside or just outside. Kills `+ 1.0` -> `+ 1.01` in the
+    # bound (0.5 % of the half-width: 0.035 px here) and _BOUNDS_SLACK 1e-3 -> 1.01e-3.
+    dtype = torch.float64
+    B, C, H, W = 1, 1, 6, 8
+    K = torch.tensor([[50.0, 0.0, 3.5], [0.0, 50.0, 2.5], [0.0, 0.0, 1.0]], dtype=dtype)
+    source = torch.rand(B, C, H, W, generator=torch.Generator().manual_seed(20), dtype=dtype)
+    depth = torch.full((B, 1, H, W), 10.0, dtype=dtype)
+    size = (W, H)[axis]
+    for delta in (0.01, 1.005e-3, 0.995e-3, 5e-4, -5e-4, -0.995e-3, -1.005e-3, -0.01):
+        T = torch.eye(4, dtype=dtype).unsqueeze(0)
+        T[0, axis, 3] = delta * 10.0 / 50.0
+        out = inverse_warp(source, depth, T, K)
+        coord = out.pixels[0, axis]
+        edge = coord.amax() if delta > 0 else coord.amin()
+        torch.testing.assert_close(edge, torch.tensor(size - 1.0 + delta if delta > 0 else delta,
+                                                      dtype=dtype), rtol=0, atol=1e-12)
+        valid = out.valid[0, 0]
+        outside = abs(delta) > 1e-3
+        line = (valid[:, -1 if delta > 0 else 0] if axis == 0
+                else valid[-1 if delta > 0 else 0, :])
+        assert bool((~line).all() if outside else line.all()), (axis, delta)
+        assert int(valid.sum()) == H * W - (((H, W)[axis]) if outside else 0), (axis, delta)

@@ -1,0 +1,359 @@
+"""Seeded mutation testing of whole modules: does each module's test file notice a changed operator
+or constant anywhere in it?
+
+Where tests/mutants.py runs a short, hand-picked list of likely mistakes, this generates every
+mutant of a module mechanically from its syntax tree and runs a seeded sample of them:
+
+* operators: ``+ <-> -``, ``* <-> /``, ``** -> *``, ``// -> /``, ``& <-> |``; comparisons
+  ``< <-> <=``, ``> <-> >=``, ``== <-> !=``, ``is <-> is not``, ``in <-> not in``;
+  ``and <-> or``; a unary ``-``, ``not`` or ``~`` dropped;
+* numeric constants: ``c -> c + 1`` and ``c -> c * 1.01`` (the latter for floats and for
+  integers that are operands of arithmetic; integer indices and arguments get ``c + 1`` only),
+  and ``0 <-> 1``.
+
+Annotations (strings under ``from __future__ import annotations``) are never mutated. Each
+mutant is applied to a scratch copy of the tracked files (tests/mutants.py's `_copy_tracked`),
+and ``python -m pytest -x -q -p no:cacheprovider tests/test_X.py`` (the test file of
+``geomloss/X.py``, or of ``geomloss/pkg/X.py``) runs there with a timeout: the mutant is killed
+when the run fails or times out, and survives when it passes. Mutants listed in `EQUIVALENT`
+(cannot change any result) are counted but not run; the score is
+``killed / (tried - equivalent)``.
+
+Run from the repository root, e.g.::
+
+    python tests/mutation.py --module geomloss/se3.py --sample 0.05 --seed 0
+    python tests/mutation.py --module geomloss/warp.py --list          # ids only, runs nothing
+    python tests/mutation.py --id 'geomloss/warp.py:160:26: + -> -'    # one mutant
+
+A mutant runs the module's whole test file (until its first failure), so a full run costs
+(number of mutants) x (seconds per test file): hours for the larger modules on two cores; the
+sample is the everyday tool. The exit code is 0 unless ``--min-score`` is given and not met: a
+module scores below it, a mutant's run ends in a pytest usage error, or a module's tests fail
+unmutated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import io
+import os
+import random
+import subprocess
+import sys
+import tempfile
+import time
+import tokenize
+from pathlib import Path
+from typing import NamedTuple
+
+try:
+    from tests.mutants import _copy_tracked
+except ImportError:  # run as a script: tests/ itself is on sys.path
+    from mutants import _copy_tracked  # type: ignore[no-redef]
+
+#: Mutants that cannot change any result, keyed by id (``path:line:col: old -> new``), each with
+#: why. Ids carry positions: after an edit above one, ``--list`` shows its new id, and a stale
+#: entry is reported (it no longer names a mutant of the module).
+EQUIVALENT: dict[str, str] = {
+    # _Switch.x_closed = theta2 * nm + (2.0 * switch) * m: the closed forms' input where the
+    # series is selected, multiplied by nm = 0 there (value and gradient); any finite, harmless
+    # angle does
+    "geomloss/se3.py:78:44: 2.0 -> 2.02": "the closed forms' substitute angle, weight 0",
+    "geomloss/se3.py:78:44: 2.0 -> 3.0": "the closed forms' substitute angle, weight 0",
+    "geomloss/se3.py:78:48: * -> /": "the closed forms' substitute angle (20 or 2), weight 0",
+}
+
+
+_BINOPS = {
+    ast.Add: ("+", ["-"]),
+    ast.Sub: ("-", ["+"]),
+    ast.Mult: ("*", ["/"]),
+    ast.Div: ("/", ["*"]),
+    ast.Pow: ("**", ["*"]),
+    ast.FloorDiv: ("//", ["/"]),
+    ast.BitAnd: ("&", ["|"]),
+    ast.BitOr: ("|", ["&"]),
+}
+_COMPARES = {
+    ast.Lt: ("<", ["<="]),
+    ast.LtE: ("<=", ["<"]),
+    ast.Gt: (">", [">="]),
+    ast.GtE: (">=", [">"]),
+    ast.Eq: ("==", ["!="]),
+    ast.NotEq: ("!=", ["=="]),
+    ast.Is: ("is", ["is not"]),
+    ast.IsNot: ("is not", ["is"]),
+    ast.In: ("in", ["not in"]),
+    ast.NotIn: ("not in", ["in"]),
+}
+_BOOLOPS = {ast.And: ("and", ["or"]), ast.Or: ("or", ["and"])}
+_UNARY = {ast.USub: "-", ast.Not: "not", ast.Invert: "~"}
+
+
+class Mutant(NamedTuple):
+    path: str  # relative to the repository root, e.g. "geomloss/se3.py"
+    line: int  # 1-based
+    col: int  # 0-based, in characters
+    end: int  # end column of the replaced text (same line)
+    old: str
+    new: str
+
+    @property
+    def id(self) -> str:
+        return f"{self.path}:{self.line}:{self.col}: {self.old} -> {self.new}"
+
+    def apply(self, source: str) -> str:
+        lines = source.splitlines(keepends=True)
+        text = lines[self.line - 1]
+        assert text[self.col : self.end] == self.old, (self.id, text)
+        lines[self.line - 1] = text[: self.col] + self.new + text[self.end :]
+        return "".join(lines)
+
+
+def _test_file_of(module: str) -> str:
+    """``geomloss/X.py`` (or ``geomloss/pkg/X.py``) -> ``tests/test_X.py``."""
+    return f"tests/test_{Path(module).stem}.py"
+
+
+def _annotation_nodes(tree: ast.AST) -> set[int]:
+    """ids of every node inside an annotation (never evaluated here, so never mutated)."""
+    roots: list[ast.AST] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.arg | ast.AnnAssign) and node.annotation is not None:
+            roots.append(node.annotation)
+        elif isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and node.returns:
+            roots.append(node.returns)
+    return {id(n) for root in roots for n in ast.walk(root)}
+
+
+def _constant_variants(value: int | float, arithmetic: bool) -> list[int | float]:
+    kind = type(value)  # 0 <-> 1 keeps the literal's type (1.0 -> 0.0)
+    if value == 0:
+        return [kind(1)]
+    out: list[int | float] = [kind(0)] if value == 1 else []
+    if isinstance(value, float) or arithmetic:
+        out.append(value * 1.01)
+    out.append(value + 1)
+    return out
+
+
+def generate(path: str, source: str) -> list[Mutant]:
+    """Every mutant of ``source`` (the text of ``path``), in source order."""
+    tree = ast.parse(source)
+    lines = source.splitlines(keepends=True)
+    skip = _annotation_nodes(tree)
+    tokens = [t for t in tokenize.generate_tokens(io.StringIO(source).readline)
+              if t.type in (tokenize.OP, tokenize.NAME, tokenize.NUMBER)]  # fmt: skip
+
+    def chars(line: int, byte_col: int) -> int:  # ast columns count UTF-8 bytes
+        return len(lines[line - 1].encode()[:byte_col].decode())
+
+    def start(n: ast.AST) -> tuple[int, int]:
+        return n.lineno, chars(n.lineno, n.col_offset)  # type: ignore[attr-defined]
+
+    def end(n: ast.AST) -> tuple[int, int]:
+        return n.end_lineno, chars(n.end_lineno, n.end_col_offset)  # type: ignore[attr-defined]
+
+    def operator(after: ast.AST, before: ast.AST, text: str) -> tuple[int, int, int] | None:
+        """(line, col, end col) of the operator ``text`` between two operands."""
+        words = text.split()
+        lo, hi = end(after), start(before)
+        between = [t for t in tokens if lo <= t.start and t.end <= hi]
+        for i, t in enumerate(between):
+            if [u.string for u in between[i : i + len(words)]] == words:
+                last = between[i + len(words) - 1]
+                if last.end[0] == t.start[0]:
+                    return t.start[0], t.start[1], last.end[1]
+        return None
+
+    found: list[Mutant] = []
+
+    def add(where: tuple[int, int, int] | None, old: str, news: list[str]) -> None:
+        if where is None:
+            return
+        line, col, stop = where
+        if lines[line - 1][col:stop] != old:  # written differently (e.g. split lines): skip
+            return
+        found.extend(Mutant(path, line, col, stop, old, new) for new in news)
+
+    arithmetic = {
+        id(side)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.BinOp)
+        for side in (node.left, node.right)
+    }
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
+            old, news = _BINOPS[type(node.op)]
+            add(operator(node.left, node.right, old), old, news)
+        elif isinstance(node, ast.Compare):
+            operands = [node.left, *node.comparators]
+            for op, a, b in zip(node.ops, operands, operands[1:], strict=False):
+                if type(op) in _COMPARES:
+                    old, news = _COMPARES[type(op)]
+                    add(operator(a, b, old), old, news)
+        elif isinstance(node, ast.BoolOp):
+            old, news = _BOOLOPS[type(node.op)]
+            for a, b in zip(node.values, node.values[1:], strict=False):
+                add(operator(a, b, old), old, news)
+        elif isinstance(node, ast.UnaryOp) and type(node.op) in _UNARY:
+            (line, col), (oline, ocol) = start(node), start(node.operand)
+            if line == oline:
+                old = lines[line - 1][col:ocol]
+                if old.strip() == _UNARY[type(node.op)]:
+                    add((line, col, ocol), old, [""])
+        elif (isinstance(node, ast.Constant) and isinstance(node.value, int | float)
+              and not isinstance(node.value, bool)):  # fmt: skip
+            (line, col), (eline, ecol) = start(node), end(node)
+            if line == eline:
+                old = lines[line - 1][col:ecol]
+                news = [repr(v) for v in _constant_variants(node.value, id(node) in arithmetic)]
+                add((line, col, ecol), old, [n for n in news if n != old])
+    found.sort(key=lambda m: (m.line, m.col, m.new))
+    # keep only mutants whose result still parses (e.g. never a dropped sign before `**`)
+    out = []
+    for m in found:
+        try:
+            ast.parse(m.apply(source))
+        except SyntaxError:
+            continue
+        out.append(m)
+    return out
+
+
+def _pytest(work: Path, env: dict[str, str], test: str, timeout: float) -> tuple[str, float]:
+    """Run one test file in the scratch copy: ("pass" | "fail" | "timeout" | "error", seconds)."""
+    t0 = time.perf_counter()
+    try:
+        run = subprocess.run(
+            [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", test],
+            cwd=work, env=env, capture_output=True, text=True, timeout=timeout,
+        )  # fmt: skip
+    except subprocess.TimeoutExpired:
+        return "timeout", time.perf_counter() - t0
+    # 0: passed; 1: a test failed; 2, 3: interrupted or an internal error (e.g. the mutant
+    # broke the import); 4, 5: a usage error or no tests, which says nothing about the mutant.
+    outcome = {0: "pass", 1: "fail", 2: "fail", 3: "fail"}.get(run.returncode, "error")
+    return outcome, time.perf_counter() - t0
+
+
+def _scratch_env(work: Path) -> dict[str, str]:
+    """The environment in which the scratch copy's geomloss is the one imported (checked)."""
+    env = {**os.environ, "PYTHONPATH": str(work), "PYTHONDONTWRITEBYTECODE": "1"}
+    probe = [sys.executable, "-c", "import geomloss; print(geomloss.__file__)"]
+    where = subprocess.run(probe, cwd=work, env=env, capture_output=True, text=True, check=True)
+    if not Path(where.stdout.strip()).resolve().is_relative_to(work.resolve()):
+        raise SystemExit(f"mutation: geomloss imports from {where.stdout.strip()}, not the copy")
+    return env
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--module", action="append", default=[],
+                        help="module to mutate, e.g. geomloss/se3.py (repeatable)")
+    parser.add_argument("--sample", type=float, default=1.0,
+                        help="fraction of each module's mutants to run (default 1: all)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the sample (default 0)")
+    parser.add_argument("--max", type=int, default=None, help="at most N mutants per module")
+    parser.add_argument("--id", action="append", default=[],
+                        help="run exactly this mutant (an id as printed; repeatable)")
+    parser.add_argument("--timeout", type=float, default=None,
+                        help="seconds per test run (default: 3x the unmutated run + 30 s)")
+    parser.add_argument("--min-score", type=float, default=None,
+                        help="exit 1 if a module scores below this")
+    parser.add_argument("--list", action="store_true", help="print the mutants' ids, run none")
+    args = parser.parse_args(argv)
+    if not 0.0 < args.sample <= 1.0:
+        parser.error("--sample: expected a fraction in (0, 1]")
+    root = Path(__file__).resolve().parents[1]
+    modules = list(dict.fromkeys(args.module + [i.split(":", 1)[0] for i in args.id]))
+    if not modules:
+        parser.error("name at least one --module (or --id)")
+    chosen: dict[str, list[Mutant]] = {}
+    for module in modules:
+        if not (root / module).is_file() or not (root / _test_file_of(module)).is_file():
+            parser.error(f"{module}: no such module, or no {_test_file_of(module)}")
+        every = generate(module, (root / module).read_text())
+        ids = {m.id for m in every}
+        for stale in sorted(k for k in EQUIVALENT if k.startswith(module + ":") and k not in ids):
+            print(f"stale EQUIVALENT entry (no such mutant now): {stale}")
+        if args.id:
+            picked = [m for m in every if m.id in args.id]
+            missing = [i for i in args.id if i.startswith(module + ":") and i not in ids]
+            if missing:
+                parser.error(f"no such mutant: {missing[0]}")
+        else:
+            k = min(len(every), max(1, round(args.sample * len(every))))
+            # one stream per module and seed: adding a module leaves the others' samples alone
+            rng = random.Random(f"{args.seed}:{module}")
+            picked = sorted(rng.sample(every, k), key=every.index)
+        if args.max is not None:
+            picked = picked[: args.max]
+        chosen[module] = picked
+        print(f"{module}: {len(every)} mutants, {len(picked)} chosen -> {_test_file_of(module)}")
+    if args.list:
+        for picked in chosen.values():
+            for m in picked:
+                print(f"{m.id}{'   [equivalent]' if m.id in EQUIVALENT else ''}")
+        return 0
+
+    rows, failed = [], False
+    with tempfile.TemporaryDirectory(prefix="geomloss-mutation-") as tmp:
+        work = Path(tmp)
+        _copy_tracked(root, work)
+        env = _scratch_env(work)
+        for module, picked in chosen.items():
+            test, target = _test_file_of(module), work / module
+            source = target.read_text()
+            outcome, base = _pytest(work, env, test, timeout=3600)
+            if outcome != "pass":
+                print(f"{module}: {test} fails unmutated ({outcome}); its mutants are not run")
+                failed = True
+                continue
+            timeout = args.timeout or 3 * base + 30
+            print(f"{module}: unmutated {test} passes in {base:.0f} s; timeout {timeout:.0f} s")
+            killed, survivors, equivalent, errors, spent = 0, [], 0, 0, 0.0
+            for n, m in enumerate(picked, 1):
+                if m.id in EQUIVALENT:
+                    equivalent += 1
+                    print(f"  [{n}/{len(picked)}] equivalent {m.id}", flush=True)
+                    continue
+                target.write_text(m.apply(source))
+                try:
+                    outcome, seconds = _pytest(work, env, test, timeout)
+                finally:
+                    target.write_text(source)
+                spent += seconds
+                if outcome == "error":
+                    errors += 1
+                elif outcome == "pass":
+                    survivors.append(m)
+                else:
+                    killed += 1
+                tag = {"pass": "SURVIVED", "fail": "killed", "timeout": "killed (timeout)",
+                       "error": "ERROR"}[outcome]  # fmt: skip
+                print(f"  [{n}/{len(picked)}] {tag:16s} {m.id} [{seconds:.0f} s]", flush=True)
+            run = len(picked) - equivalent - errors
+            score = killed / run if run else float("nan")
+            rows.append((module, len(picked), killed, len(survivors), equivalent, errors, score,
+                         spent / max(run, 1)))  # fmt: skip
+            failed |= errors > 0
+            if args.min_score is not None and not score >= args.min_score:
+                failed = True
+            if survivors:
+                lines = source.splitlines()
+                print(f"  survivors of {module}:")
+                for m in survivors:
+                    print(f"    {m.id}\n        {lines[m.line - 1].strip()}")
+    header = ("module", "tried", "killed", "survived", "equivalent", "errors", "score", "s/mutant")
+    print("\n" + " | ".join(header))
+    for module, tried, k, s, e, err, score, per in rows:
+        print(f"{module} | {tried} | {k} | {s} | {e} | {err} | {score:.3f} | {per:.1f}")
+    return 1 if failed and args.min_score is not None else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
