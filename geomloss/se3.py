@@ -48,10 +48,11 @@ _ROTATIONS = ("axis_angle", "euler")
 
 
 def _theta2_switch(dtype: torch.dtype) -> float:
-    # Below this theta**2 the 5-term series are used. The switch balances the series' truncation
-    # error (~x**5 / 11! for the worst one) against the cancellation of the closed form
-    # (t - sin t)/t**3 (~eps / x): both stay below ~1e-8 relative in float32 at x = 1 and below
-    # ~1e-14 in float64 at x = 0.1. Half precision uses float32's switch.
+    # Below this theta**2 the 5-term series are used. The switch weighs the series' truncation
+    # error (~x**5 / 11! relative for the worst one: 2.5e-8 at x = 1, 2.5e-13 at x = 0.1)
+    # against the cancellation of the closed form (t - sin t)/t**3 (~eps / x): in float32 both
+    # stay within about one rounding step (1.2e-7) at x = 1, in float64 below 3e-13 at x = 0.1.
+    # Half precision uses float32's switch.
     return 0.1 if dtype == torch.float64 else 1.0
 
 
