@@ -37,6 +37,7 @@ import copy
 import math
 import os
 import statistics
+from dataclasses import replace
 import sys
 import time
 from typing import Any
@@ -64,8 +65,6 @@ def demo_model() -> torch.nn.Module:
 
 
 def _config(name: str) -> ObjectiveConfig:
-    from dataclasses import replace
-
     return replace(ABLATIONS[name], num_scales=4, depth_variant="projected")
 
 

@@ -115,6 +115,18 @@ def scale_ratio(
     return torch.where(ok, num / torch.where(ok, den, torch.ones_like(den)), 1.0)
 
 
+def _projected_error(
+    depth_warped: torch.Tensor, projected: torch.Tensor, keep: torch.Tensor
+) -> torch.Tensor:
+    """``|D̃ − z| / (D̃ + z)`` where ``keep`` and ``D̃ + z > 0``, else exactly 0 (zero gradient).
+
+    Double-where: the ratio only ever sees a positive denominator."""
+    den = depth_warped + projected
+    ok = keep & (den > 0)
+    ratio = (depth_warped - projected).abs() / torch.where(ok, den, torch.ones_like(den))
+    return torch.where(ok, ratio, 0.0)
+
+
 def depth_consistency_loss(
     depth_target: torch.Tensor,
     depth_source_warped: torch.Tensor,
@@ -195,13 +207,7 @@ def depth_consistency_loss(
         check_tensor(
             projected_depth, "projected_depth", ("B", 1, "H", "W"), like=depth_target, sizes=sizes
         )
-        den = depth_source_warped + projected_depth
-        # Double-where: the ratio only ever sees a positive denominator.
-        ok = keep & (den > 0)
-        ratio = (depth_source_warped - projected_depth).abs() / torch.where(
-            ok, den, torch.ones_like(den)
-        )
-        err = torch.where(ok, ratio, 0.0)
+        err = _projected_error(depth_source_warped, projected_depth, keep)
     if reduction == "none":
         return torch.where(keep, err, 0.0) * w
     return masked_mean(err, w)
@@ -328,12 +334,7 @@ def _multiview_errors(
         if variant == "mean_aligned":
             depth_err = (D_t - warp.depth).abs()
         else:
-            z = warp.projected_depth
-            den = warp.depth + z
-            ok = warp.valid & (den > 0)  # double-where, as in depth_consistency_loss
-            depth_err = torch.where(
-                ok, (warp.depth - z).abs() / torch.where(ok, den, torch.ones_like(den)), 0.0
-            )
+            depth_err = _projected_error(warp.depth, warp.projected_depth, warp.valid)
         if mom is None:
             mom = _target_moments(I_t, "reflect")
         l1, dssim = _photometric_maps(mom, I_t, warp.image, "reflect")
