@@ -37,9 +37,9 @@ import copy
 import math
 import os
 import statistics
-from dataclasses import replace
 import sys
 import time
+from dataclasses import replace
 from typing import Any
 
 import torch
