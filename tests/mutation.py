@@ -14,10 +14,10 @@ mutant of a module mechanically from its syntax tree and runs a seeded sample of
 Annotations (strings under ``from __future__ import annotations``) are never mutated. Each
 mutant is applied to a scratch copy of the tracked files (tests/mutants.py's `_copy_tracked`),
 and ``python -m pytest -x -q -p no:cacheprovider tests/test_X.py`` (the test file of
-``geomloss/X.py``, or of ``geomloss/pkg/X.py``) runs there with a timeout: the mutant is killed
-when the run fails or times out, and survives when it passes. Mutants listed in `EQUIVALENT`
-(cannot change any result) are counted but not run; the score is
-``killed / (tried - equivalent)``.
+``geomloss/X.py``; `_test_file_of` maps private and package modules) runs there with a
+timeout: the mutant is killed when the run fails or times out, and survives when it passes.
+Mutants listed in `EQUIVALENT` (cannot change any result) are counted but not run; the score
+is ``killed / (tried - equivalent)``.
 
 Run from the repository root, e.g.::
 
@@ -59,9 +59,16 @@ EQUIVALENT: dict[str, str] = {
     # _Switch.x_closed = theta2 * nm + (2.0 * switch) * m: the closed forms' input where the
     # series is selected, multiplied by nm = 0 there (value and gradient); any finite, harmless
     # angle does
-    "geomloss/se3.py:78:44: 2.0 -> 2.02": "the closed forms' substitute angle, weight 0",
-    "geomloss/se3.py:78:44: 2.0 -> 3.0": "the closed forms' substitute angle, weight 0",
-    "geomloss/se3.py:78:48: * -> /": "the closed forms' substitute angle (20 or 2), weight 0",
+    "geomloss/se3.py:79:44: 2.0 -> 2.02": "the closed forms' substitute angle, weight 0",
+    "geomloss/se3.py:79:44: 2.0 -> 3.0": "the closed forms' substitute angle, weight 0",
+    "geomloss/se3.py:79:48: * -> /": "the closed forms' substitute angle (20 or 2), weight 0",
+    # _safe_normalize only ever sees t = T_st[..., :3, 3] of a T_st checked to be (B, 4, 4), a
+    # (B, 3) tensor, whose dim 1 is its dim -1
+    "geomloss/epipolar.py:53:24: - -> ": "sum(1) of the (B, 3) translations is sum(-1)",
+    "geomloss/epipolar.py:59:30: - -> ": "amax(1) of the (B, 3) translations is amax(-1)",
+    "geomloss/epipolar.py:61:24: - -> ": "sum(1) of the (B, 3) scaled translations is sum(-1)",
+    # _bilinear_at: depth_target is checked to be (B, 1, H, W)
+    "geomloss/epipolar.py:294:23: - -> ": "shape[2:] of the 4-d depth map is shape[-2:]",
 }
 
 
@@ -112,8 +119,20 @@ class Mutant(NamedTuple):
 
 
 def _test_file_of(module: str) -> str:
-    """``geomloss/X.py`` (or ``geomloss/pkg/X.py``) -> ``tests/test_X.py``."""
-    return f"tests/test_{Path(module).stem}.py"
+    """The test file of a module: ``geomloss/X.py`` -> ``tests/test_X.py``, a private
+    ``geomloss/_X.py`` -> ``tests/test_X.py``, and ``geomloss/pkg/X.py`` ->
+    ``tests/test_pkg_X.py`` where that file exists, else ``tests/test_X.py``
+    (``geomloss/metrics/depth.py`` -> ``tests/test_metrics_depth.py``,
+    ``geomloss/metrics/trajectory_io.py`` -> ``tests/test_trajectory_io.py``)."""
+    parts = Path(module).with_suffix("").parts[1:]  # below geomloss/
+    stem = parts[-1]
+    if stem.startswith("_") and not stem.startswith("__"):  # _checks, not __init__
+        stem = stem[1:]
+    if len(parts) > 1:
+        qualified = f"tests/test_{'_'.join(parts[:-1])}_{stem}.py"
+        if (Path(__file__).resolve().parents[1] / qualified).is_file():
+            return qualified
+    return f"tests/test_{stem}.py"
 
 
 def _annotation_nodes(tree: ast.AST) -> set[int]:
