@@ -536,3 +536,95 @@ def test_reprojection_samples_one_and_two_row_depth_maps(shape, points):
     r = reprojection_loss(m, valid, depth, T, K, reduction="none")
     want = torch.tensor([[fx / d for *_, d in points]], dtype=torch.float64)
     torch.testing.assert_close(r, want, rtol=1e-12, atol=0)
+
+
+# Each image's distances are those of the image alone, also when another image of the batch has
+# t = 0 (whose normalisation must not read the other images' translations). Kills the sums
+# over the batch `v.square().sum(-1)` -> `.sum(0)` / `.sum(-2)` in _safe_normalize (NaN for the
+# t = 0 image).
+@pytest.mark.parametrize("units", ["calibrated", "pixel"])
+def test_distance_of_a_batch_mixing_zero_and_nonzero_translations(units):
+    matches, _, _, T, K_t, K_s = random_problem(13, 3, 5)
+    T[1, :3, 3] = 0.0
+    m, Tt, Kt, Ks = to_t(matches, T, K_t, K_s)
+    d = symmetric_epipolar_distance(m, Tt, Kt, Ks, units=units)
+    want = symmetric_distance_ref(matches, T, K_t, K_s, units)
+    np.testing.assert_allclose(d.numpy(), want, rtol=1e-9, atol=1e-12)
+    assert torch.all(d[1] == 0) and torch.all(d[[0, 2]] > 0)
+    for b in range(3):
+        one = symmetric_epipolar_distance(m[b : b + 1], Tt[b : b + 1], Kt[b], Ks[b], units=units)
+        torch.testing.assert_close(d[b : b + 1], one, rtol=1e-12, atol=0)
+
+
+# Matches whose point lands at z_s <= 1e-3 (_MIN_DEPTH, as the warp's validity) are excluded;
+# just above it they count. The draws above have z_s > 1 only. Kills `_MIN_DEPTH = 1e-3` ->
+# `1.001` / `0.00101` and `X_s[..., 2] > _MIN_DEPTH` -> `>=`.
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64], ids=["float32", "float64"])
+def test_reprojection_excludes_points_at_or_below_the_minimum_depth(dtype):
+    # R = I, t = 0 and the target match at pixel (0, 0): the sampled depth is exactly the map's
+    # constant and z_s = D exactly; the source match is 3, 4 px away from the projection.
+    depths = [1e-3, 1.0005e-3, 0.5, 1.0009, 2.0]
+    B = len(depths)
+    depth = torch.tensor(depths, dtype=dtype).view(B, 1, 1, 1).expand(B, 1, H, W).contiguous()
+    K = torch.as_tensor(scene.intrinsics(H, W), dtype=dtype)
+    T = torch.eye(4, dtype=dtype).repeat(B, 1, 1)
+    m = torch.tensor([0.0, 0.0, 3.0, 4.0], dtype=dtype).repeat(B, 1, 1)
+    valid = torch.ones(B, 1, dtype=torch.bool)
+    r = reprojection_loss(m, valid, depth, T, K, reduction="none")
+    want = torch.tensor([[0.0], [5.0], [5.0], [5.0], [5.0]], dtype=dtype)
+    torch.testing.assert_close(r, want, rtol=1e-5, atol=1e-5)
+    # the reference on the float64 depths (float32's 1e-3 is above float64's)
+    K64 = np.repeat(scene.intrinsics(H, W)[None], B, axis=0)
+    depth64 = np.broadcast_to(np.array(depths).reshape(B, 1, 1, 1), (B, 1, H, W))
+    r_ref, keep = reprojection_ref(m.double().numpy(), valid.numpy(), depth64,
+                                   T.double().numpy(), K64, K64)  # fmt: skip
+    assert keep.tolist() == [[False], [True], [True], [True], [True]]
+    np.testing.assert_allclose(r.double().numpy(), r_ref, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(reprojection_loss(m, valid, depth, T, K),
+                               torch.tensor(5.0, dtype=dtype), rtol=1e-5, atol=0)  # fmt: skip
+
+
+# A source point at (numerically) the epipole lies on every epipolar line: its target-side
+# line E^T x_s has |(a, b)|^2 at or below the cut-off sqrt(finfo.tiny) and that one-sided term
+# is 0 (the point "on the epipole" of the docs), with a finite float32 gradient; a point just
+# outside the cut-off gets the true distance. K = I, R = I, t = (1, 0, 1), x_t = (3, 0, 1),
+# x_s = (1, y, 1): E^T x_s = c (y, 0, -y) and E x_t = c (0, 2, 0) with c = 1/sqrt(2), the
+# residual is 2 c y, so d = |y| + (2 if |c y|^2 > sqrt(tiny) else 0). Kills, in
+# _safe_normalize, `u * rsqrt(su)` -> `u / rsqrt(su)` (E scaled by 2, which moves the cut-off),
+# and in _safe_inv_norm2 the cut-off `tiny ** 0.5` -> `tiny * 0.5` and the fill 0.0 -> 1.0.
+@pytest.mark.parametrize(
+    "dtype, inside, outside",
+    [(torch.float32, 3e-10, 1e-9), (torch.float64, 1e-77, 1e-76)],
+    ids=["float32", "float64"],
+)
+def test_distance_of_a_source_point_at_the_epipole(dtype, inside, outside):
+    cut = torch.finfo(dtype).tiny ** 0.5
+    c = 0.5**0.5
+    assert (c * inside) ** 2 < cut < (2 * c * inside) ** 2 and (c * outside) ** 2 > cut
+    K = torch.eye(3, dtype=dtype)
+    T = torch.eye(4, dtype=dtype)[None].clone()
+    T[0, 0, 3] = T[0, 2, 3] = 1.0
+    m = torch.tensor([[[3.0, 0.0, 1.0, inside], [3.0, 0.0, 1.0, outside],
+                       [3.0, 0.0, 1.0, 0.0]]], dtype=dtype).requires_grad_()  # fmt: skip
+    for units in ("calibrated", "pixel"):
+        d = symmetric_epipolar_distance(m, T, K, units=units)
+        want = torch.tensor([[inside, 2.0 + outside, 0.0]], dtype=dtype)
+        torch.testing.assert_close(d, want, rtol=1e-5, atol=0)
+        (g,) = torch.autograd.grad(d[0, 0], m)
+        assert torch.isfinite(g).all()
+
+
+# The cut-off itself: 1 / sqrt(a^2 + b^2) strictly above sqrt(finfo.tiny), 0 at it (a = b =
+# 2^-256 in float64, 2^-32 in float32: a^2 + b^2 is then exactly the cut-off). Kills `sq > ...`
+# -> `>=` in _safe_inv_norm2.
+@pytest.mark.parametrize("dtype, e", [(torch.float32, -32), (torch.float64, -256)],
+                         ids=["float32", "float64"])  # fmt: skip
+def test_safe_inv_norm2_cut_off_is_strict(dtype, e):
+    from geomloss.epipolar import _safe_inv_norm2
+
+    at = torch.tensor([2.0**e], dtype=dtype)
+    assert float(at.square() + at.square()) == torch.finfo(dtype).tiny ** 0.5
+    assert _safe_inv_norm2(at, at).item() == 0.0
+    above = at * 2
+    torch.testing.assert_close(_safe_inv_norm2(above, above),
+                               torch.rsqrt(2 * above.square()), rtol=1e-6, atol=0)  # fmt: skip
