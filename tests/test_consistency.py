@@ -493,3 +493,53 @@ def test_multiview_projected_fill_where_the_denominator_is_not_positive(pose):
     loss = multiview_consistency_loss(*xs, args[5], variant="projected")
     np.testing.assert_allclose(loss.item(), loss_ref, rtol=1e-7, atol=1e-9)
     assert all(torch.isfinite(g).all() for g in torch.autograd.grad(loss, xs))
+
+
+# masked_mean's contract (a float mask that requires grad gets gradients at its non-zero weights
+# only) holds for the per-pixel maps too: where the weight is 0 the map is 0 whatever the
+# weight's neighbourhood. Kills the fill `torch.where(keep, err, 0.0) * w` -> `1.0` (value
+# unchanged, as the fill is multiplied by w = 0; the mask's gradient becomes 1 there) in
+# depth_consistency_loss and multiview_consistency_loss.
+@pytest.mark.parametrize("variant", ["mean_aligned", "projected"])
+def test_depth_consistency_map_mask_gradient_only_at_nonzero_weights(variant):
+    dt, dw, zs, mask = (t64(x) for x in random_maps(3, 2, 4, 5))
+    w = mask.clone().requires_grad_()
+    got = depth_consistency_loss(dt, dw, w, variant, projected_depth=zs, scale=t64([0.8, 1.3]),
+                                 reduction="none")  # fmt: skip
+    (g,) = torch.autograd.grad(got.sum(), w)
+    keep = mask != 0
+    assert int((~keep).sum()) >= 10 and int(keep.sum()) >= 10
+    assert (g[~keep] == 0).all()
+    torch.testing.assert_close(g[keep], got.detach()[keep], rtol=1e-15, atol=0)
+
+
+def test_multiview_map_mask_gradient_only_at_nonzero_weights():
+    I1, I3, D1, D3, T31, K, s1, s3 = random_triplet(4, 1, 5, 6)
+    args = [t64(x) for x in (I1, I3, D1, D3, T31, K)]
+    rng = np.random.default_rng(4)
+    masks = [t64(rng.uniform(size=(1, 1, 5, 6)) < 0.5).requires_grad_() for _ in range(2)]
+    maps = multiview_consistency_loss(*args, mask_1=masks[0], mask_3=masks[1], reduction="none")
+    grads = torch.autograd.grad(maps.sum(), masks)
+    for c, (m, g) in enumerate(zip(masks, grads, strict=True)):
+        zero = m.detach() == 0
+        assert int(zero.sum()) >= 5
+        assert (g[zero] == 0).all()
+        torch.testing.assert_close(g[~zero], maps.detach()[:, c : c + 1][~zero], rtol=1e-15,
+                                   atol=0)  # fmt: skip
+
+
+# _multiview_errors takes the SSIM moments of frames 1 and 3 from an objective that holds them
+# (docstring: the same values as those computed here). Kills the index swaps
+# `moments[0]` -> `moments[1]` and `moments[1]` -> `moments[0]`.
+@pytest.mark.parametrize("variant", ["mean_aligned", "projected"])
+def test_multiview_errors_with_passed_moments_are_the_computed_ones(variant):
+    from geomloss.photometric import _target_moments
+
+    I1, I3, D1, D3, T31, K, _, _ = random_triplet(6, 1, 5, 6)
+    I1, I3, D1, D3, T31, K = (t64(x) for x in (I1, I3, D1, D3, T31, K))
+    moments = (_target_moments(I1, "reflect"), _target_moments(I3, "reflect"))
+    want = consistency._multiview_errors(I1, I3, D1, D3, T31, K, 0.15, variant)
+    got = consistency._multiview_errors(I1, I3, D1, D3, T31, K, 0.15, variant, moments)
+    for (e, v), (e_want, v_want) in zip(got, want, strict=True):
+        assert torch.equal(v, v_want)
+        torch.testing.assert_close(e, e_want, rtol=0, atol=0)
