@@ -257,3 +257,23 @@ def test_numpy_arguments_are_type_errors_naming_them():
         composite_mask(error, image.numpy())
     with pytest.raises(TypeError, match="valid"):
         composite_mask(error, image, np.ones((1, 1, 6, 7), dtype=bool))
+
+
+# The sort path's rank k = max(1, ceil(n·p/100)) on a grid of counts and percentiles: the draws
+# above rarely land where n·p/100 is just above an integer, the only place a slightly different
+# divisor changes the ceiling (n = 3, p = 33.5: rank 2, not 1). Kills `percent / 100` ->
+# `percent / 101.0` in _kth_smallest's sort path.
+def test_sort_path_rank_is_the_nearest_rank_on_a_grid():
+    from geomloss.masks import _kth_smallest
+
+    N = 30
+    # row b holds the values 1..N in a scrambled order, those <= b + 1 valid (n_b = b + 1)
+    values = torch.stack([torch.randperm(N, generator=torch.Generator().manual_seed(b)) + 1.0
+                          for b in range(N)]).double()  # fmt: skip
+    valid = torch.stack([values[b] <= b + 1 for b in range(N)])
+    assert (valid.sum(dim=1) == torch.arange(1, N + 1)).all()
+    for p in np.arange(0.0, 100.01, 0.5):
+        k = [max(1, math.ceil(n * p / 100)) for n in range(1, N + 1)]
+        for use_sort in (True, False):
+            got = _kth_smallest(values, valid, float(p), use_sort=use_sort)
+            assert got[:, 0].tolist() == [float(kk) for kk in k], (p, use_sort)  # k-th is k
