@@ -390,3 +390,20 @@ def test_intrinsics_conversions_bad_inputs():
         intrinsics_3x3(torch.eye(4, dtype=torch.int64))
     with pytest.raises(ValueError, match="K: expected invertible"):
         intrinsics_3x3(torch.tensor([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]]))
+
+
+# The accept / refuse borders of the Python-number arguments: a scale factor must be > 0 (0
+# and NaN refused, the smallest positive float accepted), a grid size >= 1. Kills
+# `not value > 0` -> `>=` in scale_intrinsics and `value < 1` -> `< 0` / `< 2` in pixel_grid.
+def test_scale_factor_and_grid_size_borders():
+    K = torch.tensor([[50.0, 0.0, 20.0], [0.0, 40.0, 10.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    for bad in (0.0, 0, -0.0, float("nan")):
+        with pytest.raises(ValueError, match="^sx: expected a positive value"):
+            scale_intrinsics(K, bad, 1.0)
+        with pytest.raises(ValueError, match="^sy: expected a positive value"):
+            scale_intrinsics(K, 1.0, bad)
+    tiny = scale_intrinsics(K, 5e-324, 1.0)
+    assert tiny[0, 0].item() == 5e-324 * 50.0 and tiny[1, 1].item() == 40.0
+    with pytest.raises(ValueError, match=r"^width: expected a positive int, got 0$"):
+        pixel_grid(2, 0)
+    assert pixel_grid(1, 1).tolist() == [[[0.0]], [[0.0]], [[1.0]]]
