@@ -12,9 +12,9 @@ homogeneous source coordinates ``h`` (``(B, 3, H, W)``), one multiply by ``1/z``
 one multiply-add the normalised ``grid_sample`` grid (``2x/(W_s − 1) − 1``,
 ``align_corners=True``). Everything stays channel-first, on long contiguous rows;
 ``grid_sample`` reads the grid through a permuted (free) view. The backward pass of this
-geometry is written by hand (a ``torch.autograd.Function``; first-order gradients), with about
-half the full-resolution passes of autograd's generic one, so the warp costs little more than
-the ``grid_sample`` it ends with.
+geometry, the 3×3 products included, is written by hand (one ``torch.autograd.Function``;
+first-order gradients), with about half the full-resolution passes of autograd's generic one
+and a single full-resolution buffer for ``∂L/∂h``.
 
 The validity mask is analytic: ``p_s`` inside ``[0, W_s − 1] × [0, H_s − 1]`` (with a slack of
 ``1e-3`` px that absorbs float32 rounding of ``K_s K_t⁻¹``) **and** ``z_s > eps``. Points with
@@ -84,49 +84,66 @@ def _scale(height: int, width: int, like: torch.Tensor) -> torch.Tensor:
 
 
 class _WarpGeometry(torch.autograd.Function):
-    """``(M, b, D) -> (pixels, grid, z, valid)``, all channel-first ``(B, ·, H, W)``.
+    """``(K_s, T, K_t⁻¹, D) -> (pixels, grid, z, valid)``, all channel-first ``(B, ·, H, W)``.
 
-    ``h = D · (M p̃) + b``, ``pixels = h_xy / h_z`` (sentinel where ``h_z ≤ eps``),
-    ``grid = pixels · scale − 1``. Channel-first planes keep every elementwise pass on long
-    contiguous rows (a ``(…, 3)``-last layout is several times slower on CPU); ``grid_sample``
-    reads the grid through a permuted view at no extra cost. Hand-written backward: with
-    ``r = 1/h_z`` (0 behind the camera) and ``G = ∂L/∂pixels`` (including ``scale · ∂L/∂grid``),
+    The two per-batch matrices of the module docstring, ``M = K_s R K_t⁻¹`` (3×3) and
+    ``b = K_s t``, are formed here, so that their backward pass is three small matrix products
+    inside this node instead of a chain of autograd nodes. ``h = D · (M p̃) + b``,
+    ``pixels = h_xy / h_z`` (sentinel where ``h_z ≤ eps``), ``grid = pixels · scale − 1``.
+    Channel-first planes keep every elementwise pass on long contiguous rows (a ``(…, 3)``-last
+    layout is several times slower on CPU); ``grid_sample`` reads the grid through a permuted
+    view at no extra cost. Hand-written backward: with ``r = 1/h_z`` (0 behind the camera;
+    stored as NaN there, which also makes those pixels the sentinel in the forward pass) and
+    ``G = ∂L/∂pixels`` (including ``scale · ∂L/∂grid``),
     ``∂L/∂h = (r G_x, r G_y, −r (G · pixels) + ∂L/∂z)``; then ``∂L/∂D = ∂L/∂h · M p̃``,
-    ``∂L/∂b = Σ ∂L/∂h`` and ``∂L/∂M = Σ D ∂L/∂h p̃ᵀ``.
+    ``∂L/∂b = Σ ∂L/∂h`` and ``∂L/∂M = Σ D ∂L/∂h p̃ᵀ``, and from those
+    ``∂L/∂R = K_sᵀ ∂L/∂M K_t⁻ᵀ``, ``∂L/∂t = K_sᵀ ∂L/∂b`` (and the intrinsics' gradients).
+    Every full-resolution temporary of the backward pass lives in one ``(B, 3, H, W)`` buffer
+    (``∂L/∂h``, then ``D ∂L/∂h`` in place): on the CPU a fresh large tensor costs its page
+    faults, more than the arithmetic on it.
     """
 
     @staticmethod
     def forward(  # type: ignore[override]
         ctx: Any,
-        M: torch.Tensor,
-        b: torch.Tensor,
+        K_s: torch.Tensor,
+        T_st: torch.Tensor,
+        K_t_inv: torch.Tensor,
         depth: torch.Tensor,
         src_height: int,
         src_width: int,
         eps: float,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         B, _, H, W = depth.shape
+        # [K_s R | K_s t] in one product, then M = (K_s R) K_t⁻¹ and b = K_s t.
+        KRt = torch.matmul(K_s, T_st[:, :3])  # (B, 3, 4)
+        M = torch.matmul(KRt[..., :3], K_t_inv)
+        b = KRt[..., 3:, None]  # (B, 3, 1, 1)
         xs = torch.arange(W, dtype=depth.dtype, device=depth.device)
         ys = torch.arange(H, dtype=depth.dtype, device=depth.device)
+        Mc = M[..., None, None]  # (B, 3, 3, 1, 1): column k of M is Mc[:, :, k]
         # M p̃ = x·M[:, 0] + (y·M[:, 1] + M[:, 2]): a (B,3,1,W) row plus a (B,3,H,1) column.
-        column = torch.addcmul(M[:, :, 2, None, None], ys.view(1, 1, H, 1), M[:, :, 1, None, None])
+        column = torch.addcmul(Mc[:, :, 2], ys.view(1, 1, H, 1), Mc[:, :, 1])
         # Expanding the column first and adding the row in place gives the same bits as one
         # broadcasting addcmul at half its cost (a three-way broadcast is slow on the CPU).
         q = column.expand(B, 3, H, W).contiguous()
-        q.addcmul_(xs.view(1, 1, 1, W), M[:, :, 0, None, None])  # (B, 3, H, W)
-        h = torch.addcmul(b.view(B, 3, 1, 1), q, depth)
-        z = h[:, 2:]
-        front = z > eps
-        # 1/z where z > eps, else 1/inf = 0: no division ever sees z ≤ eps.
-        r = torch.where(front, z, torch.inf).reciprocal()
-        pixels = _safe_pixels_(torch.where(front, h[:, :2] * r, BEHIND_CAMERA))
+        q.addcmul_(xs.view(1, 1, 1, W), Mc[:, :, 0])  # (B, 3, H, W)
+        # h = D q + b as two tensors, so that h_xy becomes the pixels in place and z is a
+        # contiguous output of its own.
+        z = torch.addcmul(b[:, 2:], q[:, 2:], depth)
+        h_xy = torch.addcmul(b[:, :2], q[:, :2], depth)
+        # 1/z where z > eps, else 1/NaN = NaN: no division ever sees z ≤ eps, and those pixels
+        # come out NaN, which _safe_pixels_ turns into the sentinel (the same pass that guards
+        # against overflow). The backward pass reads NaN in r as 0: no gradient through them.
+        r = torch.where(z > eps, z, torch.nan).reciprocal_()
+        pixels = _safe_pixels_(h_xy.mul_(r))
         scale = _scale(src_height, src_width, depth).view(1, 2, 1, 1)
         grid = torch.addcmul(scale.new_full((1, 2, 1, 1), -1.0), pixels, scale)
         # In bounds (±slack). The sentinel is out of bounds, so this also implies z > eps.
         bound = scale * _BOUNDS_SLACK + 1.0
         inside = grid.abs() <= bound
         valid = inside[:, :1] & inside[:, 1:]
-        ctx.save_for_backward(M, depth, q, r, pixels, scale, xs, ys)
+        ctx.save_for_backward(K_s, T_st, K_t_inv, KRt, depth, q, r, pixels, scale, xs, ys)
         ctx.set_materialize_grads(False)
         ctx.mark_non_differentiable(valid)
         return pixels, grid, z, valid
@@ -140,39 +157,72 @@ class _WarpGeometry(torch.autograd.Function):
         g_z: torch.Tensor | None,
         _g_valid: torch.Tensor | None,
     ) -> tuple[torch.Tensor | None, ...]:
-        M, depth, q, r, pixels, scale, xs, ys = ctx.saved_tensors
+        K_s, T_st, K_t_inv, KRt, depth, q, r, pixels, scale, xs, ys = ctx.saved_tensors
+        need_Ks, need_T, need_Kinv, need_D = ctx.needs_input_grad[:4]
         if g_grid is None and g_pixels is None and g_z is None:
-            return None, None, None, None, None, None
-        # ∂L/∂h_xy = r·(scale·∂L/∂grid + ∂L/∂pixels), r = 0 behind the camera (no gradient
-        # through the sentinel). grid_sample's ∂L/∂grid arrives interleaved ((B, H, W, 2) in
-        # memory); the planar factor comes first so the products are planar again.
-        a_xy = None
-        if g_grid is not None:
-            a_xy = (r * scale) * g_grid
-        if g_pixels is not None:
-            a_xy = r * g_pixels if a_xy is None else torch.addcmul(a_xy, r, g_pixels)
-        if a_xy is None:
-            gh = F.pad(g_z, (0, 0, 0, 0, 2, 0))
+            return None, None, None, None, None, None, None
+        B, _, H, W = depth.shape
+        gh = q.new_empty(B, 3, H, W)  # ∂L/∂h
+        a_xy, a_z = gh[:, :2], gh[:, 2:]
+        if g_grid is None and g_pixels is None:
+            a_xy.zero_()
+            a_z.copy_(g_z)
         else:
+            # ∂L/∂h_xy = r·(scale·∂L/∂grid + ∂L/∂pixels). grid_sample's ∂L/∂grid arrives
+            # interleaved ((B, H, W, 2) in memory); the planar factor is written first so the
+            # products stay planar.
+            if g_grid is not None:
+                _mul_into(a_xy, r, scale).mul_(g_grid)
+                if g_pixels is not None:
+                    a_xy.addcmul_(r, g_pixels)
+            else:
+                _mul_into(a_xy, r, g_pixels)
+            # r is NaN behind the camera (and only there): those pixels get no gradient.
+            a_xy.nan_to_num_(nan=0.0, posinf=torch.inf, neginf=-torch.inf)
             # ∂L/∂h_z = −(a_x·x + a_y·y) (+ ∂L/∂z), written per plane.
-            a_z = torch.addcmul(a_xy[:, :1] * pixels[:, :1], a_xy[:, 1:], pixels[:, 1:]).neg_()
+            _mul_into(a_z, a_xy[:, :1], pixels[:, :1])
+            a_z.addcmul_(a_xy[:, 1:], pixels[:, 1:]).neg_()
             if g_z is not None:
-                a_z = a_z + g_z
-            gh = torch.cat((a_xy, a_z), dim=1)  # ∂L/∂h, (B, 3, H, W)
-        need_M, need_b, need_D = ctx.needs_input_grad[:3]
-        g_M = g_b = g_D = None
+                a_z.add_(g_z)
+        g_D = None
         if need_D:
-            g_D = (gh * q).sum(dim=1, keepdim=True)
-        if need_b:
-            g_b = gh.sum(dim=(2, 3))
-        if need_M:
-            dgh = gh * depth
+            # ∂L/∂D = Σ_i ∂L/∂h_i q_i, one output plane and no (B, 3, H, W) product.
+            g_D = gh[:, :1] * q[:, :1]
+            g_D.addcmul_(gh[:, 1:2], q[:, 1:2]).addcmul_(a_z, q[:, 2:])
+        g_Ks = g_T = g_Kinv = None
+        if need_Ks or need_T or need_Kinv:
+            # [∂L/∂(K_s R) | ∂L/∂b] (B, 3, 4); its last column first, while gh is ∂L/∂h.
+            g_KRt = gh.new_empty(B, 3, 4)
+            g_KRt[..., 3] = gh.sum(dim=(2, 3))
+            dgh = gh.mul_(depth)  # ∂L/∂(D q), in place: ∂L/∂h is not needed any more
             per_row = dgh.sum(dim=3)  # (B, 3, H)
             col0 = torch.matmul(dgh.sum(dim=2), xs)  # Σ x ∂L/∂(D q), (B, 3)
             col1 = torch.matmul(per_row, ys)
             col2 = per_row.sum(dim=2)
-            g_M = torch.stack((col0, col1, col2), dim=-1)
-        return g_M, g_b, g_D, None, None, None
+            g_M = torch.stack((col0, col1, col2), dim=-1)  # Σ D ∂L/∂h p̃ᵀ
+            g_KRt[..., :3] = torch.matmul(g_M, K_t_inv.transpose(-1, -2))
+            if need_T:
+                g_T = g_M.new_zeros(B, 4, 4)
+                g_T[:, :3] = torch.matmul(K_s.transpose(-1, -2), g_KRt)
+            if need_Ks:
+                g_Ks = _sum_to(torch.matmul(g_KRt, T_st[:, :3].transpose(-1, -2)), K_s.shape)
+            if need_Kinv:
+                g_Kinv = _sum_to(torch.matmul(KRt[..., :3].transpose(-1, -2), g_M),
+                                 K_t_inv.shape)
+        return g_Ks, g_T, g_Kinv, g_D, None, None, None
+
+
+def _mul_into(out: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``out[...] = a * b`` without a temporary (``torch.mul(..., out=)``; under
+    ``torch.compile``, which refuses a strided ``out=``, the same product through a copy)."""
+    if torch.compiler.is_compiling():
+        return out.copy_(a * b)
+    return torch.mul(a, b, out=out)
+
+
+def _sum_to(grad: torch.Tensor, shape: torch.Size) -> torch.Tensor:
+    """A ``(B, 3, 3)`` gradient summed over the batch for a ``(1, 3, 3)`` (shared) input."""
+    return grad.sum(dim=0, keepdim=True) if shape[0] == 1 and grad.shape[0] != 1 else grad
 
 
 def inverse_warp(
@@ -275,12 +325,9 @@ def _warp(
         return ([m.to(source.dtype) for m in images], valid,
                 pixels.clamp(-big, big).to(source.dtype), z.clamp(-big, big).to(source.dtype))
 
-    # The two per-batch matrices M and b of the module docstring (3×3 work, negligible next to
-    # the image).
     K_t_inv = torch.linalg.inv_ex(K_t).inverse  # no error check: no host sync
-    M = torch.matmul(torch.matmul(K_s, T_st[:, :3, :3]), K_t_inv)
-    b = torch.matmul(K_s, T_st[:, :3, 3:]).squeeze(-1)
-    pixels, grid, z, valid = _WarpGeometry.apply(M, b, depth_target, H_s, W_s, float(eps))
+    pixels, grid, z, valid = _WarpGeometry.apply(K_s, T_st, K_t_inv, depth_target, H_s, W_s,
+                                                 float(eps))
     # grid_sample reads the (B, H, W, 2) grid through strides: the permute is a free view.
     grid = grid.permute(0, 2, 3, 1)
     images = [F.grid_sample(m, grid, mode="bilinear", padding_mode=padding, align_corners=True)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -609,3 +610,69 @@ def test_valid_border_is_the_image_edge_plus_exactly_the_slack(axis):
                 else valid[-1 if delta > 0 else 0, :])
         assert bool((~line).all() if outside else line.all()), (axis, delta)
         assert int(valid.sum()) == H * W - (((H, W)[axis]) if outside else 0), (axis, delta)
+
+
+# --------------------------------------------------------------------------------------------
+# The hand-written backward against autograd's generic one
+# --------------------------------------------------------------------------------------------
+
+
+def _autograd_warp(source, depth_s, depth, T, K_t, K_s, padding="zeros", eps=EPS):
+    """The warp's geometry as plain differentiable torch operations (autograd's generic
+    backward), in the same order of operations as `geomloss.warp`: the same values bit for bit,
+    gradients up to the rounding of their sums. Returns image, depth, valid, pixels, z."""
+    B, _, H, W = depth.shape
+    Hs, Ws = source.shape[-2:]
+    M = torch.matmul(torch.matmul(K_s, T[:, :3, :3]), torch.linalg.inv(K_t))
+    b = torch.matmul(K_s, T[:, :3, 3:])[..., None]
+    xs = torch.arange(W, dtype=depth.dtype).view(1, 1, 1, W)
+    ys = torch.arange(H, dtype=depth.dtype).view(1, 1, H, 1)
+    Mc = M[..., None, None]
+    q = torch.addcmul(torch.addcmul(Mc[:, :, 2], ys, Mc[:, :, 1]), xs, Mc[:, :, 0])
+    h = torch.addcmul(b, q, depth)
+    z = h[:, 2:]
+    front = z > eps
+    r = torch.where(front, z, torch.inf).reciprocal()
+    pixels = torch.where(front, h[:, :2] * r, BEHIND_CAMERA)
+    scale = torch.tensor([2.0 / (Ws - 1), 2.0 / (Hs - 1)], dtype=depth.dtype).view(1, 2, 1, 1)
+    grid = torch.addcmul(torch.full((1, 2, 1, 1), -1.0, dtype=depth.dtype), pixels, scale)
+    inside = grid.abs() <= scale * 1e-3 + 1
+    valid = inside[:, :1] & inside[:, 1:]
+    g = grid.permute(0, 2, 3, 1)
+    image, warped_depth = (F.grid_sample(m, g, padding_mode=padding, align_corners=True)
+                           for m in (source, depth_s))
+    return image, warped_depth, valid, pixels, z
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("shared_K", [False, True])
+@pytest.mark.parametrize("max_t", [0.5, 8.0])  # 8.0: many points behind the source camera
+def test_values_and_gradients_equal_autograds_generic_backward(dtype, shared_K, max_t):
+    # The hand-written backward (its reductions, its 3×3 products, 1/z read as 0 behind the
+    # camera) against autograd's generic one of the same forward operations: every output
+    # gets a random weight, so each output's gradient path is exercised at once.
+    source, depth, T, K_t, K_s = _problem(31, 3, 3, 9, 13, 9, 13, shared_K=shared_K, max_t=max_t)
+    depth_s = np.random.default_rng(32).uniform(1.0, 10.0, depth.shape)
+    g = torch.Generator().manual_seed(33)
+    results = []
+    for impl in ("geomloss", "autograd"):
+        xs = [t(x, dtype).requires_grad_() for x in (depth_s, depth, T, K_t, K_s)]
+        image = t(source, dtype)
+        if impl == "geomloss":
+            out = warp_image_and_depth(image, *xs, padding="border")
+            outs = (out.image, out.depth, out.valid, out.pixels, out.projected_depth)
+        else:
+            outs = _autograd_warp(image, *xs, padding="border")
+        if not results:
+            weights = [torch.randn(o.shape, generator=g, dtype=dtype) for o in outs]
+        loss = sum((o * w).sum() for o, w in zip(outs, weights, strict=True) if o.is_floating_point())
+        loss.backward()
+        results.append((outs, [x.grad for x in xs]))
+    (new, g_new), (ref, g_ref) = results
+    for a, b in zip(new, ref, strict=True):
+        assert torch.equal(a, b)  # same operations: the same bits
+    # float64 to 1e-12 of the largest entry, float32 to a few units in the last place of it
+    rel = 1e-12 if dtype == torch.float64 else 8 * torch.finfo(dtype).eps
+    for a, b in zip(g_new, g_ref, strict=True):
+        assert torch.isfinite(a).all()
+        torch.testing.assert_close(a, b, rtol=0, atol=rel * b.abs().max().item())
