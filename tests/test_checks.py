@@ -255,3 +255,14 @@ def test_check_intrinsics_accepts_pinholes_and_refuses_bad_ones() -> None:
         check_intrinsics(singular, "K")
     # off the CPU nothing is read (a host sync there): even a NaN K passes
     check_intrinsics(torch.full((3, 3), float("nan"), device=META), "K")
+
+
+def test_check_intrinsics_reads_nothing_under_torch_compile(monkeypatch) -> None:
+    # inside a compiled region a value-dependent branch would break the graph: nothing is read
+    bad = torch.tensor([_K(-1.0, 1.0)])
+    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+    check_intrinsics(bad, "K")
+    check_intrinsics(torch.tensor(_K(float("nan"))), "K")
+    monkeypatch.undo()
+    with pytest.raises(ValueError, match="K: expected positive focal lengths"):
+        check_intrinsics(bad, "K")
