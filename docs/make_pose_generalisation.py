@@ -4,18 +4,27 @@
 
 For each synthetic data root (the demo writes one under ``--out``/data): the demo's pose
 network (SfMLearner's widths, output x 0.1, SfMLearner's initialisation) is trained **alone**
-for the demo's budget (1000 Adam steps of batch 2, learning rate 5e-4 and 5e-5 for the last
-quarter) on every snippet of the training drive at 64x208, with the **true** depth of the three
-frames in the baseline objective (one scale, no augmentation): the depth cannot be what limits
-it. Then it is scored on the training drive and on the test drive: the correlation and the
-slope of the predicted against the true yaw of each frame pair, and the 3-frame snippet ATE next
-to constant straight-ahead motion's. About 2 CPU-minutes per root at 160 training frames.
+with Adam (batch 2, learning rate 5e-4 and 5e-5 for the last quarter) on every snippet of the
+training drive at 64x208, with the **true** depth of the three frames in the baseline objective
+(one scale, no colour jitter): the depth cannot be what limits it. Three settings per root: the
+demo's budget (1000 steps) as the demo trains; the same with a random **rotation of each source
+frame** (an independent yaw, normal with σ = 1°, applied as the pure-rotation homography
+``K R K⁻¹``, so the snippet shows a camera that turned by that much more; the network is never
+told); and the rotation for 3000 steps.
+
+Then it is scored on the training drive and on the test drive: the correlation and the slope of
+the predicted against the true yaw of each frame pair; the **static** correlation, the same
+with every snippet replaced by three copies of its target frame (no motion at all: a network
+that reads motion predicts none, one that recognises places predicts the yaw as before); the
+mean error of the translation direction of each output; and the 3-frame snippet ATE next to constant
+straight-ahead motion's. About 8 CPU-minutes per root at 160 training frames.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -32,10 +41,13 @@ from examples.kitti.ladder import TRAIN_DRIVE, load_snippets  # noqa: E402
 from examples.kitti.models import SFMLEARNER_POSE_CHANNELS, PoseNet  # noqa: E402
 from examples.kitti.trivial import straight_ahead  # noqa: E402
 from geomloss.objective import ABLATIONS, snippet_losses  # noqa: E402
+from geomloss.pinhole import pixel_grid  # noqa: E402
+from geomloss.warp import sample  # noqa: E402
 
 SIZE = (64, 208)
 TEST_DRIVE = TRAIN_DRIVE.replace("_0001_", "_0002_")  # the synthetic test drive (sequence 09)
-STEPS, BATCH, LR = 1000, 2, 5e-4
+BATCH, LR = 2, 5e-4
+SETTINGS = (("none", 0.0, 1000), ("rotation σ 1°", 1.0, 1000), ("rotation σ 1°", 1.0, 3000))
 
 
 def _drive(root: Path, drive: str) -> dict[str, torch.Tensor]:
@@ -48,34 +60,76 @@ def _yaw_deg(T: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2(T[:, 0, 2] - T[:, 2, 0], T[:, 0, 0] + T[:, 2, 2]))
 
 
-def train_pose(train: dict[str, torch.Tensor], seed: int = 0) -> PoseNet:
+def rotate_view(images: torch.Tensor, K: torch.Tensor,
+                yaw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(B, 3, H, W)`` images as seen by their camera turned by ``yaw`` (radians, ``(B,)``),
+    and that turn ``(B, 4, 4)``.
+
+    A pure rotation ``X' = R X`` maps every pixel by the homography ``K R K⁻¹`` whatever the
+    depth, so the new image at ``p'`` is the old one at ``K Rᵀ K⁻¹ p'`` (borders replicated)
+    and the true relative pose of the turned camera is ``R T_st``.
+    """
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    R = torch.eye(4).repeat(len(yaw), 1, 1)
+    R[:, 0, 0], R[:, 0, 2], R[:, 2, 0], R[:, 2, 2] = c, s, -s, c
+    H, W = images.shape[-2:]
+    M = K @ R[:, :3, :3].transpose(1, 2) @ torch.linalg.inv(K)
+    q = torch.einsum("bij,jhw->bihw", M, pixel_grid(H, W))
+    return sample(images, q[:, :2] / q[:, 2:], padding="border"), R
+
+
+def train_pose(train: dict[str, torch.Tensor], steps: int = 1000, rotate_deg: float = 0.0,
+               seed: int = 0) -> PoseNet:
     torch.manual_seed(seed)
     net = PoseNet(SFMLEARNER_POSE_CHANNELS, scale=0.1)
     opt = torch.optim.Adam(net.parameters(), lr=LR)
     config = replace(ABLATIONS["baseline"], num_scales=1)
     g = torch.Generator().manual_seed(seed)
-    for step in range(STEPS):
-        if step == 3 * STEPS // 4:
+    for step in range(steps):
+        if step == 3 * steps // 4:
             for group in opt.param_groups:
                 group["lr"] = LR / 10
         i = torch.randint(len(train["images"]), (BATCH,), generator=g)
-        images = train["images"][i]
-        T_12, T_32 = net(images)
-        loss = snippet_losses(config, images, [train["depths"][i]], T_12, T_32, train["K"][i])
+        images, K = train["images"][i], train["K"][i]
+        if rotate_deg > 0:
+            # The network sees the turned sources; the loss sees the frames as they were, with
+            # the network's pose turned back (T_st = Rᵀ T_s't): the replicated borders of a
+            # turned view never enter the photometric error.
+            seen, turns = images.clone(), []
+            for src in (0, 2):
+                yaw = torch.randn(BATCH, generator=g) * math.radians(rotate_deg)
+                seen[:, src], R = rotate_view(images[:, src], K, yaw)
+                turns.append(R)
+            T_12, T_32 = net(seen)
+            T_12, T_32 = turns[0].transpose(1, 2) @ T_12, turns[1].transpose(1, 2) @ T_32
+        else:
+            T_12, T_32 = net(images)
+        loss = snippet_losses(config, images, [train["depths"][i]], T_12, T_32, K)
         opt.zero_grad(set_to_none=True)
         loss["total"].backward()
         opt.step()
     return net.eval()
 
 
+def _direction_error(T: np.ndarray, gt: np.ndarray) -> float:
+    """Mean angle (degrees) between the predicted and the true translation directions."""
+    d = T[:, :3, 3] / np.linalg.norm(T[:, :3, 3], axis=1, keepdims=True)
+    d_gt = gt[:, :3, 3] / np.linalg.norm(gt[:, :3, 3], axis=1, keepdims=True)
+    return float(np.degrees(np.arccos(np.clip((d * d_gt).sum(1), -1, 1))).mean())
+
+
 @torch.no_grad()
 def score(net: PoseNet, s: dict[str, torch.Tensor]) -> dict[str, float]:
     T_12, T_32 = (t.double().numpy() for t in net(s["images"]))
+    static_12 = net(s["images"][:, [1, 1, 1]])[0].double().numpy()
     gt_12, gt_32 = s["T_12"].double().numpy(), s["T_32"].double().numpy()
     yaw, yaw_gt = _yaw_deg(T_12), _yaw_deg(gt_12)
     a, b = straight_ahead(len(T_12))
     return {"corr": float(np.corrcoef(yaw, yaw_gt)[0, 1]),
             "slope": float(np.polyfit(yaw_gt, yaw, 1)[0]),
+            "static": float(np.corrcoef(_yaw_deg(static_12), yaw_gt)[0, 1]),
+            "direction_12": _direction_error(T_12, gt_12),
+            "direction_32": _direction_error(T_32, gt_32),
             "ate": _ate(T_12, T_32, gt_12, gt_32), "straight": _ate(a, b, gt_12, gt_32)}
 
 
@@ -85,17 +139,21 @@ def main(argv: list[str] | None = None) -> str:
     p.add_argument("--out", default=str(Path(__file__).parent / "study" / "pose_generalisation.md"))
     a = p.parse_args(argv)
     torch.set_num_threads(1)
-    lines = ["| data seed | training frames | drive | yaw correlation | yaw slope "
-             "| 3-frame ATE (m) | straight-ahead (m) |", "|---|---|---|---|---|---|---|"]
+    lines = ["| data seed | training frames | augmentation | steps | drive | yaw correlation "
+             "| yaw slope | static correlation | direction error 1←2 / 3←2 (°) "
+             "| 3-frame ATE (m) | straight-ahead (m) |", "|---" * 11 + "|"]
     for root in map(Path, a.roots):
         seed = json.loads((root / "synthetic.json").read_text())["seed"]
         train, test = _drive(root, TRAIN_DRIVE), _drive(root, TEST_DRIVE)
-        net = train_pose(train)
-        for name, s in (("training", train), ("test", test)):
-            r = score(net, s)
-            lines.append(f"| {seed} | {len(train['images']) + 2} | {name} | {r['corr']:.2f} | "
-                         f"{r['slope']:.2f} | {r['ate']:.4f} | {r['straight']:.4f} |")
-            print(lines[-1], flush=True)
+        for label, rotate, steps in SETTINGS:
+            net = train_pose(train, steps, rotate)
+            for name, s in (("training", train), ("test", test)):
+                r = score(net, s)
+                lines.append(f"| {seed} | {len(train['images']) + 2} | {label} | {steps} | {name} "
+                             f"| {r['corr']:.2f} | {r['slope']:.2f} | {r['static']:.2f} "
+                             f"| {r['direction_12']:.2f} / {r['direction_32']:.2f} "
+                             f"| {r['ate']:.4f} | {r['straight']:.4f} |")
+                print(lines[-1], flush=True)
     text = "\n".join(lines) + "\n"
     Path(a.out).write_text(text)
     return text
