@@ -173,7 +173,8 @@ def symmetric_epipolar_distance(
     is exactly invariant to the scale of the translation. With ``t = 0`` (pure rotation) every
     pair of rays satisfies the constraint and the epipolar lines are undefined: the distance is
     defined as **0** there, with zero (finite) gradient; the gradient stays finite in float32
-    for every ``|t|``, however small (below ``|t|^2 = finfo.tiny`` the translation counts as 0).
+    for every ``|t|``, however small (at or below ``|t|^2 = finfo.tiny`` the translation
+    counts as 0).
     A point that falls on the epipole (its epipolar line has ``a = b = 0``) contributes 0 for
     that one-sided term instead of ``inf``.
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -554,6 +556,28 @@ def test_distance_of_a_batch_mixing_zero_and_nonzero_translations(units):
     for b in range(3):
         one = symmetric_epipolar_distance(m[b : b + 1], Tt[b : b + 1], Kt[b], Ks[b], units=units)
         torch.testing.assert_close(d[b : b + 1], one, rtol=1e-12, atol=0)
+
+
+# The documented border: a translation with |t|^2 at or below finfo.tiny counts as 0 (distance
+# exactly 0), one just above it is a direction (distance > 0, the same as for a unit t). With
+# t = (2^-k, 0, 0) the squared norm is exactly 2^-2k, so the border is hit without rounding.
+# Kills `sq > tiny` -> `>=`.
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64], ids=["float32", "float64"])
+def test_distance_counts_a_translation_at_the_tiny_border_as_zero(dtype):
+    matches, _, _, T, K_t, K_s = random_problem(14, 3, 5)
+    m, Tt, Kt, Ks = to_t(matches, T, K_t, K_s, dtype=dtype)
+    m, Kt, Ks = (x[:1].expand_as(x).clone() for x in (m, Kt, Ks))  # the same pairs, 3 poses
+    half = round(-math.log2(torch.finfo(dtype).tiny)) // 2   # tiny = 2^-2half (126, 1022)
+    Tt[:, :3, :3] = torch.eye(3, dtype=dtype)
+    Tt[:, :3, 3] = 0.0
+    Tt[0, 0, 3] = 2.0 ** -half                      # |t|^2 == tiny: counts as 0
+    Tt[1, 0, 3] = 2.0 ** -(half - 1)                # |t|^2 == 4 tiny: a direction
+    Tt[2, 0, 3] = 1.0                               # the same direction at unit length
+    assert float(Tt[0, 0, 3]) ** 2 == torch.finfo(dtype).tiny
+    d = symmetric_epipolar_distance(m, Tt, Kt, Ks)
+    assert torch.all(d[0] == 0)
+    assert torch.all(d[1] > 0)
+    torch.testing.assert_close(d[1], d[2])
 
 
 # Matches whose point lands at z_s <= 1e-3 (_MIN_DEPTH, as the warp's validity) are excluded;
