@@ -122,4 +122,18 @@ def test_rung_c_networks_overfit_eight_snippets(tmp_path: Path) -> None:
     constant = scaled_abs_rel(torch.full_like(depth, 10.0), s["gt"])
     err = scaled_abs_rel(depth, s["gt"])
     print(f"rung (c): abs_rel {err:.4f} after {steps} steps (constant depth {constant:.4f})")
+    # Which minimum is lower: the objective with the true poses and source depths, once with the
+    # true target depth and once with the network's (median-scaled; the loss is scale-blind).
+    # Where the network's is lower, no optimiser of this loss can reach the bar.
+    ratio = s["gt"].flatten(1).median(1).values / depth.flatten(1).median(1).values
+    ours = s["depths"].clone()
+    ours[:, 1] = depth * ratio[:, None, None, None]
+    true_t = s["depths"][:, 1].mean(dim=(1, 2, 3))[:, None]
+    T_12, T_32 = s["T_12"].clone(), s["T_32"].clone()
+    T_12[:, :3, 3] /= true_t  # the normalised objective's translation unit: the target's mean
+    T_32[:, :3, 3] /= true_t  # depth
+    full = replace(config, num_scales=1)
+    truth = float(snippet_losses(full, s["images"], [s["depths"]], T_12, T_32, s["K"])["total"])
+    net = float(snippet_losses(full, s["images"], [ours], T_12, T_32, s["K"])["total"])
+    print(f"rung (c): total loss with true poses: true depth {truth:.4f}, network's {net:.4f}")
     assert err <= 0.10, (err, constant)
