@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from make_pose_bound import _ate, _resized  # noqa: E402
 
-from examples.kitti.ladder import TRAIN_DRIVE, load_snippets  # noqa: E402
+from examples.kitti.ladder import TRAIN_DRIVE, load_snippets, pose_errors  # noqa: E402
 from examples.kitti.models import SFMLEARNER_POSE_CHANNELS, PoseNet  # noqa: E402
 from examples.kitti.trivial import straight_ahead  # noqa: E402
 from geomloss.objective import ABLATIONS, snippet_losses  # noqa: E402
@@ -111,13 +111,6 @@ def train_pose(train: dict[str, torch.Tensor], steps: int = 1000, rotate_deg: fl
     return net.eval()
 
 
-def _direction_error(T: np.ndarray, gt: np.ndarray) -> float:
-    """Mean angle (degrees) between the predicted and the true translation directions."""
-    d = T[:, :3, 3] / np.linalg.norm(T[:, :3, 3], axis=1, keepdims=True)
-    d_gt = gt[:, :3, 3] / np.linalg.norm(gt[:, :3, 3], axis=1, keepdims=True)
-    return float(np.degrees(np.arccos(np.clip((d * d_gt).sum(1), -1, 1))).mean())
-
-
 @torch.no_grad()
 def score(net: PoseNet, s: dict[str, torch.Tensor]) -> dict[str, float]:
     T_12, T_32 = (t.double().numpy() for t in net(s["images"]))
@@ -128,8 +121,8 @@ def score(net: PoseNet, s: dict[str, torch.Tensor]) -> dict[str, float]:
     return {"corr": float(np.corrcoef(yaw, yaw_gt)[0, 1]),
             "slope": float(np.polyfit(yaw_gt, yaw, 1)[0]),
             "static": float(np.corrcoef(_yaw_deg(static_12), yaw_gt)[0, 1]),
-            "direction_12": _direction_error(T_12, gt_12),
-            "direction_32": _direction_error(T_32, gt_32),
+            "direction_12": float(pose_errors(*map(torch.from_numpy, (T_12, gt_12)))[1].mean()),
+            "direction_32": float(pose_errors(*map(torch.from_numpy, (T_32, gt_32)))[1].mean()),
             "ate": _ate(T_12, T_32, gt_12, gt_32), "straight": _ate(a, b, gt_12, gt_32)}
 
 
