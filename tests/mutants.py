@@ -1,14 +1,15 @@
 """Deliberately broken formulas must fail the tests (a small, hand-picked mutation check).
 
 Each mutant replaces one exact piece of a formula in a scratch copy of the tracked files and runs
-the test file that guards it; the run must fail (pytest exit code 1). A mutant that survives means
-the tests have lost their teeth, and this script exits 1. The mutants are the mistakes that are
-easy to make here: a wrong series coefficient, the paper's printed operand order, an off-by-one
-percentile rank, a lost sign in a hand-written backward pass.
+the test file that guards it; the run must fail (a failed test, not an error). A mutant that
+survives means the tests have lost their teeth, and this script exits 1. The mutants are the
+mistakes that are easy to make here: a wrong series coefficient, the paper's printed operand
+order, an off-by-one percentile rank, a lost sign in a hand-written backward pass.
 
-Run from the repository root: ``python tests/mutants.py [-k SUBSTRING]`` (about 4 minutes on two
-cores). CI runs it after the test suite. When a target string no longer exists (the code was
-rewritten), the script says which and fails: update the mutant with the code.
+Run from the repository root: ``python tests/mutants.py [-k SUBSTRING]`` (a few minutes on two
+cores: each run stops at its first failing test). CI runs it after the test suite. When a target
+string no longer exists (the code was rewritten), the script says which and fails: update the
+mutant with the code.
 """
 
 from __future__ import annotations
@@ -140,15 +141,19 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             try:
                 run = subprocess.run(
-                    [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "auto",
-                     m.test],
+                    [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "-n",
+                     "auto", m.test],
                     cwd=work, env=env, capture_output=True, text=True,
                 )  # fmt: skip
             finally:
                 target.write_text(source)
             lines = [line for line in run.stdout.splitlines() if line.strip()]
             summary = lines[-1].strip("= ") if lines else "(no output)"
-            caught = run.returncode == 1
+            # -x stops at the first failing test; under xdist that ends the session with exit
+            # code 2 (interrupted), which is a catch only when tests failed and none errored.
+            caught = run.returncode == 1 or (
+                run.returncode == 2 and " failed" in summary and "error" not in summary
+            )
             survived += not caught
             tag = "caught" if caught else f"SURVIVED (pytest exit {run.returncode})"
             print(f"{tag:9s} {m.name:58s} {m.test}: {summary} [{time.perf_counter() - t0:.0f} s]",
