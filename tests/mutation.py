@@ -73,6 +73,9 @@ EQUIVALENT: dict[str, str] = {
     # CPU it then selects the same k-th values as kthvalue (NaN last in both, checked by
     # test_sort_and_kthvalue_selection_paths_agree), only at O(N log N)
     "geomloss/masks.py:85:74: != -> ==": "the sort path on the CPU: same selection, slower",
+    # warp._sum_to only gets (B, 3, 3) gradients (g_KRt @ T[:, :3]^T and KRt[..., :3]^T @ g_M):
+    # shape[1] is 3, never 1, so the mutant only also sums a B = 1 gradient over dim 0, a copy
+    "geomloss/warp.py:225:73: 0 -> 1": "grad.shape[1] is 3; (1, 3, 3) summed on dim 0 is itself",
 }
 
 

@@ -494,6 +494,23 @@ def test_warp_image_and_depth_equals_two_inverse_warps_exactly(padding):
         torch.testing.assert_close(got, want, rtol=0, atol=0)
 
 
+@pytest.mark.parametrize("B, C", [(1, 3), (3, 1)])
+def test_warp_image_and_depth_splits_a_differentiable_image_at_its_channel_count(B, C):
+    # An image that requires grad is sampled stacked with the depth, then split after its C
+    # channels; with B != C the split must still give the image C channels and the depth one,
+    # each equal to its own inverse_warp (kills C = image.shape[0], the batch size).
+    image, depth, T, K_t, K_s = _problem(21, B, C, 5, 6, 6, 7)
+    depth_s = np.random.default_rng(22).uniform(1.0, 10.0, (B, 1, 6, 7))
+    args = [t(x, torch.float64) for x in (depth, T, K_t, K_s)]
+    src = t(image, torch.float64).requires_grad_()
+    out = warp_image_and_depth(src, t(depth_s, torch.float64), *args)
+    assert out.image.shape == (B, C, 5, 6) and out.depth.shape == (B, 1, 5, 6)
+    a = inverse_warp(src, *args)
+    b = inverse_warp(t(depth_s, torch.float64), *args)
+    torch.testing.assert_close(out.image, a.image, rtol=0, atol=1e-12)
+    torch.testing.assert_close(out.depth, b.image, rtol=0, atol=1e-12)
+
+
 def test_warp_image_and_depth_gradcheck():
     image, depth, T, K_t, K_s = _problem(13, 2, 2, 3, 4, 4, 5)
     depth_s = np.random.default_rng(14).uniform(1.0, 10.0, (2, 1, 4, 5))
