@@ -62,6 +62,9 @@ EQUIVALENT: dict[str, str] = {
     "geomloss/se3.py:79:44: 2.0 -> 2.02": "the closed forms' substitute angle, weight 0",
     "geomloss/se3.py:79:44: 2.0 -> 3.0": "the closed forms' substitute angle, weight 0",
     "geomloss/se3.py:79:48: * -> /": "the closed forms' substitute angle (20 or 2), weight 0",
+    # se3._interleave: torch.stack already requires every entry to have one shape (callers pass
+    # 3 to 16 planes of one batch shape), so entries[1].numel() is entries[0].numel()
+    "geomloss/se3.py:132:68: 0 -> 1": "the stacked entries share one shape: same numel",
     # _safe_normalize only ever sees t = T_st[..., :3, 3] of a T_st checked to be (B, 4, 4), a
     # (B, 3) tensor, whose dim 1 is its dim -1
     "geomloss/epipolar.py:53:24: - -> ": "sum(1) of the (B, 3) translations is sum(-1)",

@@ -639,6 +639,15 @@ def test_se3_bad_inputs():
         se3.triplet_pose(torch.eye(4), torch.eye(4, dtype=torch.float64))
 
 
+def test_transform_points_broadcast_error_names_both_leading_shapes():
+    # The message gives T_ab's leading dims (its shape without the 4 x 4) and X_b's shape, not
+    # a prefix of either (kills T_ab.shape[:-2] -> [:-3] in the message).
+    T = torch.eye(4).expand(3, 2, 4, 4)
+    want = r"X_b: expected leading dims broadcastable with T_ab's \(3, 2\), got shape \(4, 5, 3\)$"
+    with pytest.raises(ValueError, match=want):
+        se3.transform_points(T, torch.zeros(4, 5, 3))
+
+
 # --------------------------------------------------------------------------------------------
 # pose_from_axis_angle: monodepth2's transformation_from_parameters
 # --------------------------------------------------------------------------------------------
