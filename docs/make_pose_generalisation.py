@@ -26,11 +26,13 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
+from torch import nn
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from a clone
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -79,9 +81,10 @@ def rotate_view(images: torch.Tensor, K: torch.Tensor,
 
 
 def train_pose(train: dict[str, torch.Tensor], steps: int = 1000, rotate_deg: float = 0.0,
-               seed: int = 0) -> PoseNet:
+               seed: int = 0, network: Callable[[], nn.Module] | None = None) -> nn.Module:
+    """The pose network (the demo's unless ``network`` builds another) trained alone."""
     torch.manual_seed(seed)
-    net = PoseNet(SFMLEARNER_POSE_CHANNELS, scale=0.1)
+    net = PoseNet(SFMLEARNER_POSE_CHANNELS, scale=0.1) if network is None else network()
     opt = torch.optim.Adam(net.parameters(), lr=LR)
     config = replace(ABLATIONS["baseline"], num_scales=1)
     g = torch.Generator().manual_seed(seed)
@@ -112,7 +115,7 @@ def train_pose(train: dict[str, torch.Tensor], steps: int = 1000, rotate_deg: fl
 
 
 @torch.no_grad()
-def score(net: PoseNet, s: dict[str, torch.Tensor]) -> dict[str, float]:
+def score(net: nn.Module, s: dict[str, torch.Tensor]) -> dict[str, float]:
     T_12, T_32 = (t.double().numpy() for t in net(s["images"]))
     static_12 = net(s["images"][:, [1, 1, 1]])[0].double().numpy()
     gt_12, gt_32 = s["T_12"].double().numpy(), s["T_32"].double().numpy()
@@ -126,28 +129,44 @@ def score(net: PoseNet, s: dict[str, torch.Tensor]) -> dict[str, float]:
             "ate": _ate(T_12, T_32, gt_12, gt_32), "straight": _ate(a, b, gt_12, gt_32)}
 
 
+def table_rows(roots: Sequence[str],
+               trained: Callable[[dict[str, torch.Tensor]], Iterator[tuple[str, nn.Module]]],
+               extra: Callable[[nn.Module, dict[str, torch.Tensor]], str] = lambda net, s: "",
+               ) -> list[str]:
+    """One table row per data root, network ``trained(train)`` yields and drive: ``| seed |
+    label | drive | yaw corr. | slope | static | directions | extra(net, drive) ATE | straight |``.
+    """
+    rows = []
+    for root in map(Path, roots):
+        seed = json.loads((root / "synthetic.json").read_text())["seed"]
+        train, test = _drive(root, TRAIN_DRIVE), _drive(root, TEST_DRIVE)
+        for label, net in trained(train):
+            for name, s in (("training", train), ("test", test)):
+                r = score(net, s)
+                rows.append(f"| {seed} | {label} | {name} "
+                            f"| {r['corr']:.2f} | {r['slope']:.2f} | {r['static']:.2f} "
+                            f"| {r['direction_12']:.2f} / {r['direction_32']:.2f} "
+                            f"| {extra(net, s)}{r['ate']:.4f} | {r['straight']:.4f} |")
+                print(rows[-1], flush=True)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> str:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("roots", nargs="+", help="synthetic data roots")
     p.add_argument("--out", default=str(Path(__file__).parent / "study" / "pose_generalisation.md"))
     a = p.parse_args(argv)
     torch.set_num_threads(1)
+
+    def trained(train: dict[str, torch.Tensor]) -> Iterator[tuple[str, nn.Module]]:
+        for label, rotate, steps in SETTINGS:
+            net = train_pose(train, steps, rotate)
+            yield f"{len(train['images']) + 2} | {label} | {steps}", net
+
     lines = ["| data seed | training frames | augmentation | steps | drive | yaw correlation "
              "| yaw slope | static correlation | direction error 1←2 / 3←2 (°) "
              "| 3-frame ATE (m) | straight-ahead (m) |", "|---" * 11 + "|"]
-    for root in map(Path, a.roots):
-        seed = json.loads((root / "synthetic.json").read_text())["seed"]
-        train, test = _drive(root, TRAIN_DRIVE), _drive(root, TEST_DRIVE)
-        for label, rotate, steps in SETTINGS:
-            net = train_pose(train, steps, rotate)
-            for name, s in (("training", train), ("test", test)):
-                r = score(net, s)
-                lines.append(f"| {seed} | {len(train['images']) + 2} | {label} | {steps} | {name} "
-                             f"| {r['corr']:.2f} | {r['slope']:.2f} | {r['static']:.2f} "
-                             f"| {r['direction_12']:.2f} / {r['direction_32']:.2f} "
-                             f"| {r['ate']:.4f} | {r['straight']:.4f} |")
-                print(lines[-1], flush=True)
-    text = "\n".join(lines) + "\n"
+    text = "\n".join(lines + table_rows(a.roots, trained)) + "\n"
     Path(a.out).write_text(text)
     return text
 
