@@ -71,7 +71,7 @@ EQUIVALENT: dict[str, str] = {
     "geomloss/epipolar.py:59:30: - -> ": "amax(1) of the (B, 3) translations is amax(-1)",
     "geomloss/epipolar.py:61:24: - -> ": "sum(1) of the (B, 3) scaled translations is sum(-1)",
     # _bilinear_at: depth_target is checked to be (B, 1, H, W)
-    "geomloss/epipolar.py:294:23: - -> ": "shape[2:] of the 4-d depth map is shape[-2:]",
+    "geomloss/epipolar.py:295:23: - -> ": "shape[2:] of the 4-d depth map is shape[-2:]",
     # masks._keep_lowest picks the accelerator's selection (sort + gather) off the CPU; on the
     # CPU it then selects the same k-th values as kthvalue (NaN last in both, checked by
     # test_sort_and_kthvalue_selection_paths_agree), only at O(N log N)
