@@ -82,6 +82,32 @@ def test_photometric_error_matches_reference(dtype, padding, shape, seed, alpha)
     np.testing.assert_allclose(got.double().numpy(), want, atol=atol, rtol=0)
 
 
+@pytest.mark.parametrize("shape", [(1, 2, 2, 5), (2, 1, 4, 2), (1, 1, 2, 2)])
+def test_ssim_reflect_works_down_to_two_pixels(shape):
+    # Reflect padding needs H, W >= 2 (the documented limit), not 3 like "valid": a 2-pixel
+    # side is accepted and matches the reference (kills need = 2 -> 3 in ssim).
+    x, y = _images(3, shape), _images(4, shape)
+    want = ssim_ref(x.numpy(), y.numpy(), "reflect")
+    np.testing.assert_allclose(ssim(x, y).numpy(), want, atol=1e-10, rtol=0)
+    err = photometric_error(x, y, alpha=0.3)
+    want = photometric_error_ref(x.numpy(), y.numpy(), 0.3, "reflect")
+    np.testing.assert_allclose(err.numpy(), want, atol=1e-10, rtol=0)
+
+
+@pytest.mark.parametrize("padding", PADDINGS)
+@pytest.mark.parametrize("alpha", [0.0, 1.0])
+def test_photometric_error_accepts_both_ends_of_alpha(padding, alpha):
+    # alpha in [0, 1] is closed at both ends: 0 is pure DSSIM, 1 pure L1 (kills 0.0 <= alpha ->
+    # 0.0 < alpha, and its twin at 1).
+    t, s = _images(5, (2, 3, 5, 6)), _images(6, (2, 3, 5, 6))
+    got = photometric_error(t, s, alpha=alpha, padding=padding)
+    want = photometric_error_ref(t.numpy(), s.numpy(), alpha, padding)
+    np.testing.assert_allclose(got.numpy(), want, atol=1e-10, rtol=0)
+    if alpha == 1.0 and padding == "reflect":
+        l1 = (t - s).abs().mean(dim=1, keepdim=True)
+        np.testing.assert_allclose(got.numpy(), l1.numpy(), atol=1e-12, rtol=0)
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("reduction", ["mean", "none"])
 @given(shape=shapes, seed=st.integers(0, 2**16))
