@@ -258,6 +258,12 @@ def test_make3d_center_crop() -> None:
     assert t.shape == (2, 3, 1136, 2272)
     with pytest.raises(ValueError, match="image"):
         D.make3d_center_crop(np.zeros((10, 100)))
+    # the type error names the argument and the shape it got (kills `+` -> `-` in its message,
+    # which raises a TypeError of its own)
+    with pytest.raises(TypeError, match=r"^image: expected .* got ndarray of shape \(5,\)$"):
+        D.make3d_center_crop(np.zeros(5))
+    with pytest.raises(TypeError, match=r"^image: expected .* got list$"):
+        D.make3d_center_crop([[1.0]])
 
 
 @given(seed=st.integers(0, 2**31 - 1), median_scaling=st.booleans())
@@ -275,6 +281,17 @@ def test_evaluate_make3d_matches_reference(seed: int, median_scaling: bool) -> N
         p = p * np.median(g) / np.median(p)
     p = np.clip(p, 1e-3, 70)
     _close(res.mean, ref.depth_errors_ref(g, p), rtol=1e-9)
+
+
+def test_evaluate_make3d_clamps_near_zero_predictions_to_1e_3() -> None:
+    # Predictions that median scaling leaves below 1 mm are clamped to clamp_min = 1e-3 m by
+    # default (the protocol's), not to some other small floor (kills 1e-3 -> 1.01e-3).
+    gt = np.full((55, 305), 10.0)
+    pred = np.full((55, 305), 5.0)
+    pred[:, :100] = 1e-9
+    res = D.evaluate_make3d([gt], [pred], median_scaling=False)
+    p = np.clip(pred[17:38], 1e-3, 70)
+    _close(res.mean, ref.depth_errors_ref(gt[17:38].ravel(), p.ravel()), rtol=1e-12)
 
 
 def test_evaluate_make3d_nearest_matches_cv2() -> None:
