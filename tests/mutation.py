@@ -76,6 +76,13 @@ EQUIVALENT: dict[str, str] = {
     # CPU it then selects the same k-th values as kthvalue (NaN last in both, checked by
     # test_sort_and_kthvalue_selection_paths_agree), only at O(N log N)
     "geomloss/masks.py:85:74: != -> ==": "the sort path on the CPU: same selection, slower",
+    # metrics.trajectory.ape: gt is checked to be one (N, 3) trajectory and est the same shape
+    "geomloss/metrics/trajectory.py:407:31: - -> ": "norm over dim 1 of the (N, 3) errors is dim -1",
+    # _umeyama's degeneracy test sv[0] <= rtol * |x|max * sqrt(n): `<` differs only when an
+    # SVD's singular value equals the tolerance exactly, which no input can be built to hit
+    # (the value carries LAPACK's rounding); identical points (sv = 0 < tolerance) and spread
+    # ones are tested on both sides
+    "geomloss/metrics/trajectory.py:260:24: <= -> <": "a tolerance's border no input can hit",
     # warp._sum_to only gets (B, 3, 3) gradients (g_KRt @ T[:, :3]^T and KRt[..., :3]^T @ g_M):
     # shape[1] is 3, never 1, so the mutant only also sums a B = 1 gradient over dim 0, a copy
     "geomloss/warp.py:225:73: 0 -> 1": "grad.shape[1] is 3; (1, 3, 3) summed on dim 0 is itself",

@@ -249,6 +249,13 @@ def test_check_intrinsics_accepts_pinholes_and_refuses_bad_ones() -> None:
         check_intrinsics(torch.tensor(_K(-2.0, 3.0)), "K")
     with pytest.raises(ValueError, match=r"got 1, -1$"):
         check_intrinsics(torch.tensor(_K(1.0, -1.0)), "K")
+    # a zero focal length is not positive: refused by name whether or not K is invertible
+    # (kills fx > 0 -> >= in the one-read test, and fy > 0 -> >= in the focal-length test)
+    with pytest.raises(ValueError, match=r"positive focal lengths K\[0, 0\], K\[1, 1\], got 10, 0$"):
+        check_intrinsics(torch.tensor(_K(10.0, 0.0)), "K")
+    invertible = torch.tensor([[0.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # det = -1
+    with pytest.raises(ValueError, match=r"positive focal lengths K\[0, 0\], K\[1, 1\], got 0, 1$"):
+        check_intrinsics(invertible, "K")
     # positive focal lengths, singular matrix
     singular = torch.tensor([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     with pytest.raises(ValueError, match=r"^K: expected invertible intrinsics, got a singular matrix"):

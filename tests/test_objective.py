@@ -304,6 +304,10 @@ def test_bad_inputs_name_the_argument() -> None:
         ObjectiveConfig(epipolar_units="metres")
     with pytest.raises(ValueError, match="num_scales"):
         ObjectiveConfig(num_scales=0)
+    # a bool or a float is not an int, whatever its value (kills `or` -> `and` in the check)
+    for bad in (True, 2.0):
+        with pytest.raises(TypeError, match=r"^num_scales: expected an int, got (bool|float)$"):
+            ObjectiveConfig(num_scales=bad)
 
 
 def test_config_fields_are_documented() -> None:
