@@ -168,6 +168,19 @@ def test_evaluate_depth_matches_reference(seed, n, cap, crop, median_scaling) ->
         assert res.ratios.size == 0 and np.isnan(res.ratio_median)
 
 
+def test_evaluate_depth_defaults_are_the_80_m_protocol() -> None:
+    # Called with no options it is the standard Eigen protocol: valid gt < 80 m and the
+    # prediction clamped at 80 m, min depth 1e-3, Garg crop, median scaling (kills 80.0 -> 81.0
+    # in the default cap). The ground truth reaches past 80 m and the prediction past 100 m.
+    rng = np.random.default_rng(11)
+    gts = [rng.uniform(1.0, 100.0, (40, 60)) for _ in range(2)]
+    preds = [rng.uniform(1.0, 150.0, (40, 60)) for _ in range(2)]
+    mean, ratios = ref.eigen_eval_ref(gts, preds)
+    res = D.evaluate_depth(gts, preds)
+    _close(res.mean, mean, rtol=1e-9)
+    np.testing.assert_allclose(res.ratios, ratios, rtol=1e-12)
+
+
 def test_evaluate_depth_scaling_before_clamping() -> None:
     # A prediction 100x too large: clamping first would flatten it at 80 m and break the ratio;
     # with the reference order the scaled prediction is exact.
@@ -245,6 +258,11 @@ def test_evaluate_depth_bad_input() -> None:
         D.evaluate_depth([np.zeros((10, 10))], [g])
     with pytest.raises(ValueError, match="cap"):
         D.evaluate_depth([g], [g], cap=0.0)
+    # both bounds must lie strictly above min_depth: equal is refused by the bound's name
+    with pytest.raises(ValueError, match=r"^cap: expected a value above min_depth \(0.5\), got 0.5$"):
+        D.evaluate_depth([g], [g], cap=0.5, min_depth=0.5)
+    with pytest.raises(ValueError, match=r"^max_depth: expected a value above min_depth \(0.5\)"):
+        D.evaluate_depth([g], [g], cap=None, max_depth=0.5, min_depth=0.5)
 
 
 # ------------------------------------------------------------------------------------ Make3D

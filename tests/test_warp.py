@@ -428,6 +428,10 @@ def test_half_precision_is_computed_in_float32(half):
     same = inverse_warp(*(x.detach().float() for x in xs), padding="border")
     torch.testing.assert_close(out.image.float(), same.image.to(half).float())
     torch.testing.assert_close(out.valid, same.valid)
+    # the pixels and projected depths too, each rounded once to the half type (kills a wrong
+    # bound of their clamps to the half range)
+    for got, want in ((out.pixels, same.pixels), (out.projected_depth, same.projected_depth)):
+        torch.testing.assert_close(got, want.to(half), rtol=0, atol=0)
     assert (out.valid == ref.valid).float().mean() > 0.9
     (g,) = torch.autograd.grad(out.image.float().sum(), xs[1])
     assert g.dtype == half and torch.isfinite(g).all()
