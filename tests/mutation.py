@@ -83,6 +83,8 @@ EQUIVALENT: dict[str, str] = {
     # (the value carries LAPACK's rounding); identical points (sv = 0 < tolerance) and spread
     # ones are tested on both sides
     "geomloss/metrics/trajectory.py:260:24: <= -> <": "a tolerance's border no input can hit",
+    # _umeyama's reflection test det(U) det(Vh) < 0: both are orthogonal, det = +-1, never 0
+    "geomloss/metrics/trajectory.py:271:57: < -> <=": "det(U) det(Vh) of orthogonal U, Vh is +-1",
     # warp._sum_to only gets (B, 3, 3) gradients (g_KRt @ T[:, :3]^T and KRt[..., :3]^T @ g_M):
     # shape[1] is 3, never 1, so the mutant only also sums a B = 1 gradient over dim 0, a copy
     "geomloss/warp.py:225:73: 0 -> 1": "grad.shape[1] is 3; (1, 3, 3) summed on dim 0 is itself",

@@ -160,6 +160,26 @@ def test_umeyama_is_reflection_safe(seed: int) -> None:
     assert a.scale == pytest.approx(c, rel=1e-9)
 
 
+@pytest.mark.parametrize("factor, refused", [(1.005, False), (0.995, True)])
+def test_umeyama_identical_points_tolerance_is_relative_to_magnitude_and_sqrt_n(factor, refused):
+    # Points count as identical when the largest singular value of their centred cloud is at
+    # most 1e-10 * max|x| * sqrt(n); a cloud spread 0.5 % either side of that border is
+    # accepted / refused (kills sqrt(n) -> n**0.505).
+    rng = np.random.default_rng(9)
+    n = 6
+    u = rng.standard_normal((n, 3))
+    u -= u.mean(0)
+    u /= np.linalg.svd(u, compute_uv=False)[0]  # centred, largest singular value 1
+    centre = np.array([100.0, 200.0, 300.0])
+    x = centre + u * (factor * T._DEGENERATE_RTOL * 300.0 * np.sqrt(n))  # max|x| about 300
+    y = rng.standard_normal((n, 3))
+    if refused:
+        with pytest.raises(ValueError, match="x: .*identical"):
+            T.umeyama_alignment(x, y)
+    else:
+        T.umeyama_alignment(x, y)
+
+
 def test_umeyama_raises_on_degenerate_input() -> None:
     rng = np.random.default_rng(2)
     x = rng.standard_normal((6, 3))
