@@ -382,7 +382,7 @@ def test_chain_snippets_averaging_lowers_the_error_on_average() -> None:
 
 def test_chain_snippets_bad_input() -> None:
     I3 = np.tile(np.eye(4), (3, 1, 1))
-    with pytest.raises(ValueError, match="T_32"):
+    with pytest.raises(ValueError, match=r"^T_32: expected shape \(K, 4, 4\) with K=3, got \(2, 4, 4\)$"):
         T.chain_snippets(I3, I3[:2])
     with pytest.raises(ValueError, match="T_12"):
         T.chain_snippets(np.eye(4), np.eye(4))

@@ -329,6 +329,9 @@ def test_bad_inputs_name_the_argument():
     w = [torch.rand(1, 3, 4, 5), torch.rand(1, 3, 4, 5)]
     with pytest.raises(TypeError, match="^warped: expected a list or tuple"):
         min_reprojection_error(t, torch.stack(w))  # a tensor would iterate over the batch
+    # neither is any other iterable (kills `or` -> `and`: a generator reached len() instead)
+    with pytest.raises(TypeError, match="^warped: expected a list or tuple .* got generator$"):
+        min_reprojection_error(t, (x for x in w))
     with pytest.raises(ValueError, match="^warped: expected at least one"):
         min_reprojection_error(t, [])
     with pytest.raises(ValueError, match=r"^warped\[1\]: expected shape"):

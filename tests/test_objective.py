@@ -304,10 +304,31 @@ def test_bad_inputs_name_the_argument() -> None:
         ObjectiveConfig(epipolar_units="metres")
     with pytest.raises(ValueError, match="num_scales"):
         ObjectiveConfig(num_scales=0)
+    # a coarser scale with the wrong leading shape is named by its own index
+    two = replace(config, num_scales=2)
+    coarse = torch.rand(depths.shape[0] + 1, 3, 1, 4, 5, dtype=depths.dtype)  # wrong B
+    with pytest.raises(ValueError, match=r"^depths\[1\]: expected"):
+        snippet_losses(two, images, [depths, coarse], T_12, T_32, K, matches, valid)
     # a bool or a float is not an int, whatever its value (kills `or` -> `and` in the check)
     for bad in (True, 2.0):
         with pytest.raises(TypeError, match=r"^num_scales: expected an int, got (bool|float)$"):
             ObjectiveConfig(num_scales=bad)
+
+
+def test_ties_between_the_sources_go_to_frame_1() -> None:
+    # monodepth2's per-pixel minimum (torch.min's first index on a tie): where both sources
+    # have the same error, l1 and dssim come from frame 1 even when their parts differ
+    # (kills < -> <= in the choice of the second source).
+    from geomloss.objective import _min_over_sources, _View
+
+    ones = torch.ones(1, 1, 2, 3, dtype=torch.float64)
+    usable = torch.ones(1, 1, 2, 3, dtype=torch.bool)
+    v1 = _View(0.25 * ones, 0.75 * ones, usable, usable, None, ones)
+    v3 = _View(0.75 * ones, 0.25 * ones, usable, usable, None, ones)
+    l1, dssim = _min_over_sources(ObjectiveConfig(alpha=0.5, use_mask=False), [v1, v3], None)
+    assert l1.item() == 0.25 and dssim.item() == 0.75
+    l1, dssim = _min_over_sources(ObjectiveConfig(alpha=0.5, use_mask=False), [v3, v1], None)
+    assert l1.item() == 0.75 and dssim.item() == 0.25
 
 
 def test_config_fields_are_documented() -> None:
