@@ -232,6 +232,16 @@ def test_evaluate_depth_accepts_torch_and_singleton_dims(dtype: torch.dtype) -> 
     _close(b.mean, a.mean, rtol=1e-5 if dtype == torch.float32 else 1e-10)
 
 
+def test_evaluate_depth_keeps_a_one_row_map_two_dimensional() -> None:
+    # Only the leading singleton dims above (H, W) are dropped: a one-row (1, W) map is an
+    # image of height 1, with or without leading 1s (kills dim() > 2 -> >= 2).
+    gt = np.linspace(2.0, 9.0, 8)[None]
+    for pred in (2.5 * gt, 2.5 * gt[None, None]):
+        res = D.evaluate_depth([gt], [pred], crop=None)
+        assert res.mean["abs_rel"] == pytest.approx(0.0, abs=1e-12)
+        assert res.ratio_median == pytest.approx(0.4)
+
+
 def test_evaluate_depth_disparity_inverted_after_resize() -> None:
     rng = np.random.default_rng(7)
     gt = rng.uniform(1, 70, (10, 20))
