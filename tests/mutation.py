@@ -85,6 +85,13 @@ EQUIVALENT: dict[str, str] = {
     "geomloss/metrics/trajectory.py:260:24: <= -> <": "a tolerance's border no input can hit",
     # _umeyama's reflection test det(U) det(Vh) < 0: both are orthogonal, det = +-1, never 0
     "geomloss/metrics/trajectory.py:271:57: < -> <=": "det(U) det(Vh) of orthogonal U, Vh is +-1",
+    # metrics.depth._median's 0.5 * (lower + upper middle) only enters median_scale's
+    # median(g) / median(p): a factor there cancels (to rounding)
+    "geomloss/metrics/depth.py:63:11: 0.5 -> 0.505": "a common factor of median(g) / median(p)",
+    "geomloss/metrics/depth.py:63:11: 0.5 -> 1.5": "a common factor of median(g) / median(p)",
+    # check_intrinsics's early return for an empty K: every caller passes (..., 3, 3), so
+    # numel() is a multiple of 9 (never 1), and an empty K passes the checks below it anyway
+    "geomloss/_checks.py:207:46: 0 -> 1": "K is (..., 3, 3): numel never 1; empty K passes both",
     # warp._sum_to only gets (B, 3, 3) gradients (g_KRt @ T[:, :3]^T and KRt[..., :3]^T @ g_M):
     # shape[1] is 3, never 1, so the mutant only also sums a B = 1 gradient over dim 0, a copy
     "geomloss/warp.py:225:73: 0 -> 1": "grad.shape[1] is 3; (1, 3, 3) summed on dim 0 is itself",

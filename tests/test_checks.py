@@ -256,6 +256,13 @@ def test_check_intrinsics_accepts_pinholes_and_refuses_bad_ones() -> None:
     invertible = torch.tensor([[0.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # det = -1
     with pytest.raises(ValueError, match=r"positive focal lengths K\[0, 0\], K\[1, 1\], got 0, 1$"):
         check_intrinsics(invertible, "K")
+    invertible = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 1.0]])  # det = -1
+    with pytest.raises(ValueError, match=r"positive focal lengths K\[0, 0\], K\[1, 1\], got 1, 0$"):
+        check_intrinsics(invertible, "K")
+    # the message names the first bad image, not the first with a focal length below 1
+    small_then_bad = torch.tensor([_K(0.5, 0.5), _K(0.5, 0.8), _K(10.0, 0.0)])
+    with pytest.raises(ValueError, match=r"got 10, 0$"):
+        check_intrinsics(small_then_bad, "K")
     # positive focal lengths, singular matrix
     singular = torch.tensor([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     with pytest.raises(ValueError, match=r"^K: expected invertible intrinsics, got a singular matrix"):

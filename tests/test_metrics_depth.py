@@ -51,6 +51,9 @@ def test_depth_errors_threshold_is_strict() -> None:
     # max(g/p, p/g) == 1.25 exactly is *not* counted by a1 (the reference uses "<").
     e = D.depth_errors(np.array([1.0, 1.0]), np.array([1.25, 1.0]))
     assert e["a1"] == 0.5 and e["a2"] == 1.0
+    # so are 1.25^2 and 1.25^3 (both exact in binary: 25/16, 125/64) for a2 and a3
+    e = D.depth_errors(np.ones(3), np.array([1.25, 1.5625, 1.953125]))
+    assert e["a1"] == 0.0 and e["a2"] == pytest.approx(1 / 3) and e["a3"] == pytest.approx(2 / 3)
 
 
 @pytest.mark.parametrize(
@@ -95,6 +98,13 @@ def test_median_scale_mask_and_errors() -> None:
         D.median_scale(gt, np.ones(3), mask=np.ones(2, dtype=bool))
     with pytest.raises(ValueError, match="pred"):
         D.median_scale(gt, np.ones(2))
+    # a zero median prediction is refused (the ratio would be infinite), a negative one too
+    for bad in (np.array([0.0, 0.0, 1.0]), -np.ones(3)):
+        with pytest.raises(ValueError, match=r"^pred: expected a positive median depth"):
+            D.median_scale(gt, bad)
+    # a float mask that requires grad (a soft mask from a network) is read as 0 / 1
+    soft = torch.tensor([1.0, 1.0, 0.0], requires_grad=True)
+    assert D.median_scale(gt, np.ones(3), mask=soft) == 1.5
 
 
 # ----------------------------------------------------------------------------------- crops
