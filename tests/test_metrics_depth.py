@@ -242,6 +242,14 @@ def test_evaluate_depth_accepts_torch_and_singleton_dims(dtype: torch.dtype) -> 
     _close(b.mean, a.mean, rtol=1e-5 if dtype == torch.float32 else 1e-10)
 
 
+def test_depth_evaluation_without_pixel_counts_has_none() -> None:
+    # Built by hand (e.g. from a saved table) it has no per-image pixel counts: an empty array
+    # (kills zeros(0) -> zeros(1) in the default).
+    nan = float("nan")
+    ev = D.DepthEvaluation({"abs_rel": 0.1}, {}, np.zeros(0), nan, nan, nan)
+    assert ev.num_pixels.shape == (0,) and ev.num_pixels.dtype == np.int64
+
+
 def test_evaluate_depth_keeps_a_one_row_map_two_dimensional() -> None:
     # Only the leading singleton dims above (H, W) are dropped: a one-row (1, W) map is an
     # image of height 1, with or without leading 1s (kills dim() > 2 -> >= 2).
