@@ -242,6 +242,15 @@ def test_evaluate_depth_accepts_torch_and_singleton_dims(dtype: torch.dtype) -> 
     _close(b.mean, a.mean, rtol=1e-5 if dtype == torch.float32 else 1e-10)
 
 
+def test_evaluate_depth_valid_range_is_open_at_both_ends() -> None:
+    # Valid ground truth is min_depth < gt < max_depth: pixels exactly at 80 m (or at
+    # min_depth) are left out, whatever the prediction there (kills gt < max -> <=).
+    gt = np.array([[10.0, 80.0, 20.0, 1e-3]])
+    pred = np.array([[10.0, 1.0, 20.0, 5.0]])
+    res = D.evaluate_depth([gt], [pred], crop=None, median_scaling=False)
+    assert res.mean["abs_rel"] == 0.0 and res.num_pixels.tolist() == [2]
+
+
 def test_depth_evaluation_without_pixel_counts_has_none() -> None:
     # Built by hand (e.g. from a saved table) it has no per-image pixel counts: an empty array
     # (kills zeros(0) -> zeros(1) in the default).

@@ -324,6 +324,18 @@ def test_empty_batch_and_valid_padding():
     assert (out.loss[..., 0, :] == 0).all() and not out.mask[..., 0, :].any()
 
 
+def test_default_identity_noise_is_monodepth2s_1e_5():
+    # The sources equal the target, so every pixel's minimum is an identity error: 0 plus the
+    # noise, whose scale is then the loss (kills 1e-5 -> 1.01e-5 in the default).
+    t = torch.rand(1, 3, 4, 5, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    w = [t + 0.5, t + 0.5]
+    a = min_reprojection_error(t, w, [t, t], generator=torch.Generator().manual_seed(4))
+    b = min_reprojection_error(t, w, [t, t], identity_noise=1e-5,
+                               generator=torch.Generator().manual_seed(4))
+    assert not a.mask.any()
+    torch.testing.assert_close(a.loss, b.loss, rtol=0, atol=0)
+
+
 def test_bad_inputs_name_the_argument():
     t = torch.rand(1, 3, 4, 5)
     w = [torch.rand(1, 3, 4, 5), torch.rand(1, 3, 4, 5)]
@@ -332,6 +344,8 @@ def test_bad_inputs_name_the_argument():
     # neither is any other iterable (kills `or` -> `and`: a generator reached len() instead)
     with pytest.raises(TypeError, match="^warped: expected a list or tuple .* got generator$"):
         min_reprojection_error(t, (x for x in w))
+    with pytest.raises(TypeError, match="^valid: expected a list or tuple .* got generator$"):
+        min_reprojection_error(t, w, valid=(torch.ones(1, 1, 4, 5) for _ in w))
     with pytest.raises(ValueError, match="^warped: expected at least one"):
         min_reprojection_error(t, [])
     with pytest.raises(ValueError, match=r"^warped\[1\]: expected shape"):
