@@ -92,6 +92,10 @@ EQUIVALENT: dict[str, str] = {
     # check_intrinsics's early return for an empty K: every caller passes (..., 3, 3), so
     # numel() is a multiple of 9 (never 1), and an empty K passes the checks below it anyway
     "geomloss/_checks.py:207:46: 0 -> 1": "K is (..., 3, 3): numel never 1; empty K passes both",
+    # masks._rank: percent is checked to be in [0, 100], so ceil(n * percent / 100) <= n
+    # (rounding is monotone) and the cap max(n, 1) only binds at n = 0, where max(n, 2) also
+    # gives rank 1
+    "geomloss/masks.py:49:60: 1 -> 2": "the rank's cap binds only at n = 0: rank 1 either way",
     # warp._sum_to only gets (B, 3, 3) gradients (g_KRt @ T[:, :3]^T and KRt[..., :3]^T @ g_M):
     # shape[1] is 3, never 1, so the mutant only also sums a B = 1 gradient over dim 0, a copy
     "geomloss/warp.py:225:73: 0 -> 1": "grad.shape[1] is 3; (1, 3, 3) summed on dim 0 is itself",
