@@ -96,6 +96,10 @@ EQUIVALENT: dict[str, str] = {
     # (rounding is monotone) and the cap max(n, 1) only binds at n = 0, where max(n, 2) also
     # gives rank 1
     "geomloss/masks.py:49:60: 1 -> 2": "the rank's cap binds only at n = 0: rank 1 either way",
+    # masks._kth_smallest's sort path caps the rank by n.clamp_min(1): k <= n as in _rank
+    "geomloss/masks.py:68:54: 1 -> 2": "the sort path's rank cap binds only at n = 0",
+    # masks._image_gradient_magnitude: image is checked to be (B, C, H, W)
+    "geomloss/masks.py:111:23: - -> ": "shape[2:] of the 4-d image is shape[-2:]",
     # warp._sum_to only gets (B, 3, 3) gradients (g_KRt @ T[:, :3]^T and KRt[..., :3]^T @ g_M):
     # shape[1] is 3, never 1, so the mutant only also sums a B = 1 gradient over dim 0, a copy
     "geomloss/warp.py:225:73: 0 -> 1": "grad.shape[1] is 3; (1, 3, 3) summed on dim 0 is itself",

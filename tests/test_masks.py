@@ -90,6 +90,18 @@ def test_reference_gradient_agrees_with_numpy_gradient():
     np.testing.assert_allclose(image_gradient_ref(img)[:, 0], np.hypot(gx, gy), atol=1e-12)
 
 
+@pytest.mark.parametrize("shape", [(2, 3, 5, 6), (1, 1, 2, 2), (1, 2, 3, 7)])
+def test_gradient_magnitude_matches_reference(shape):
+    # The magnitude itself, not only the selection it feeds: central differences halved
+    # inside, one-sided at the borders (kills / 2 -> / 2.02, which rarely moves a percentile).
+    from geomloss.masks import _image_gradient_magnitude
+    from tests.reference.masks_ref import image_gradient_ref
+
+    img = _rand(1, shape)
+    want = image_gradient_ref(img.numpy())
+    np.testing.assert_allclose(_image_gradient_magnitude(img).numpy(), want, rtol=0, atol=1e-12)
+
+
 # --------------------------------------------------------------------------------------------
 # Properties
 # --------------------------------------------------------------------------------------------
