@@ -90,6 +90,16 @@ def test_reference_gradient_agrees_with_numpy_gradient():
     np.testing.assert_allclose(image_gradient_ref(img)[:, 0], np.hypot(gx, gy), atol=1e-12)
 
 
+def test_default_percentiles_are_the_papers_90():
+    # sigma_e = sigma_g = 90 by default (the paper's), on maps where 90 and 91 select
+    # different pixels (kills 90.0 -> 90.9 / 91.0 in either default).
+    error, image = _rand(2, (1, 1, 10, 20)), _rand(3, (1, 3, 10, 20))  # 200 pixels
+    for fn, x in ((error_percentile_mask, error), (gradient_percentile_mask, image)):
+        want = fn(x, 90.0)
+        assert not torch.equal(want, fn(x, 90.9))
+        assert torch.equal(fn(x), want), fn.__name__
+
+
 @pytest.mark.parametrize("shape", [(2, 3, 5, 6), (1, 1, 2, 2), (1, 2, 3, 7)])
 def test_gradient_magnitude_matches_reference(shape):
     # The magnitude itself, not only the selection it feeds: central differences halved
