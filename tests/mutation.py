@@ -83,6 +83,16 @@ EQUIVALENT: dict[str, str] = {
     # (the value carries LAPACK's rounding); identical points (sv = 0 < tolerance) and spread
     # ones are tested on both sides
     "geomloss/metrics/trajectory.py:260:24: <= -> <": "a tolerance's border no input can hit",
+    # the same for the collinearity test sv[1] <= rtol * sv[0]
+    "geomloss/metrics/trajectory.py:262:24: <= -> <": "a tolerance's border no input can hit",
+    # _umeyama's magnitude floor 1e-300 only keeps an all-zero cloud's tolerance positive:
+    # there sv = 0 is below 1e-310 and 1.0101e-310 alike; elsewhere it vanishes in the sum
+    "geomloss/metrics/trajectory.py:259:45: 1e-300 -> 1.01e-300": "a floor that only keeps 0 < tolerance",
+    # snippet_rmse's Umeyama branch: e is one snippet's (N, 3) errors
+    "geomloss/metrics/trajectory.py:209:35: - -> ": "sum over dim 1 of (N, 3) errors is dim -1",
+    # _rotations of a pose keeps rows [:4] instead of [:3]: the extra row is 0, and the angle
+    # uses a^T b, to which a zero row adds nothing
+    "geomloss/metrics/trajectory.py:77:36: 3 -> 4": "a zero 4th row adds nothing to a^T b",
     # _umeyama's reflection test det(U) det(Vh) < 0: both are orthogonal, det = +-1, never 0
     "geomloss/metrics/trajectory.py:271:57: < -> <=": "det(U) det(Vh) of orthogonal U, Vh is +-1",
     # metrics.depth._median's 0.5 * (lower + upper middle) only enters median_scale's

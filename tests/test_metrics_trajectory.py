@@ -97,6 +97,29 @@ def test_snippet_rmse_sim3_matches_reference(seed: int, batch: int) -> None:
         assert out[b] == pytest.approx(math.sqrt(np.mean(np.sum(e**2, -1))), rel=1e-9)
 
 
+def test_snippet_rmse_scale_and_poses_of_a_nested_batch() -> None:
+    # A (2, 2) batch of 5-frame snippets, as poses (..., 5, 4, 4): each snippet's error is its
+    # own (kills sum / mean over the wrong axis, and a pose test on shape[2] instead of [-2]).
+    rng = np.random.default_rng(12)
+    gt = rng.standard_normal((2, 2, 5, 3))
+    pred = gt + 0.2 * rng.standard_normal((2, 2, 5, 3))
+    poses = np.tile(np.eye(4), (2, 2, 5, 1, 1))
+    poses[..., :3, 3] = pred
+    got = T.snippet_rmse(gt, poses)
+    assert got.shape == (2, 2)
+    for i in range(2):
+        for j in range(2):
+            assert got[i, j] == pytest.approx(T.snippet_rmse(gt[i, j], pred[i, j]), rel=1e-12)
+
+
+def test_alignment_matrix_is_the_4x4_similarity() -> None:
+    R = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    m = T.Alignment(R, np.array([1.0, 2.0, 3.0]), 2.0).matrix
+    want = np.eye(4)
+    want[:3, :3], want[:3, 3] = 2.0 * R, [1.0, 2.0, 3.0]
+    np.testing.assert_array_equal(m, want)
+
+
 def test_snippet_bad_input() -> None:
     g = np.zeros((3, 3))
     with pytest.raises(ValueError, match="pred"):
@@ -160,18 +183,21 @@ def test_umeyama_is_reflection_safe(seed: int) -> None:
     assert a.scale == pytest.approx(c, rel=1e-9)
 
 
+@pytest.mark.parametrize("centre", [(100.0, 200.0, 300.0), (0.1, 0.2, 0.3)])
 @pytest.mark.parametrize("factor, refused", [(1.005, False), (0.995, True)])
-def test_umeyama_identical_points_tolerance_is_relative_to_magnitude_and_sqrt_n(factor, refused):
+def test_umeyama_identical_points_tolerance_is_relative_to_magnitude_and_sqrt_n(
+    centre, factor, refused
+):
     # Points count as identical when the largest singular value of their centred cloud is at
     # most 1e-10 * max|x| * sqrt(n); a cloud spread 0.5 % either side of that border is
-    # accepted / refused (kills sqrt(n) -> n**0.505).
+    # accepted / refused, far from the origin and near it (kills sqrt(n) -> n**0.505, the
+    # tolerance 1e-10 -> 1.01e-10, and a magnitude floor of 1 instead of 1e-300).
     rng = np.random.default_rng(9)
     n = 6
     u = rng.standard_normal((n, 3))
     u -= u.mean(0)
     u /= np.linalg.svd(u, compute_uv=False)[0]  # centred, largest singular value 1
-    centre = np.array([100.0, 200.0, 300.0])
-    x = centre + u * (factor * T._DEGENERATE_RTOL * 300.0 * np.sqrt(n))  # max|x| about 300
+    x = np.array(centre) + u * (factor * 1e-10 * centre[2] * np.sqrt(n))  # max|x| ~ centre[2]
     y = rng.standard_normal((n, 3))
     if refused:
         with pytest.raises(ValueError, match="x: .*identical"):
@@ -191,6 +217,14 @@ def test_umeyama_raises_on_degenerate_input() -> None:
         T.umeyama_alignment(x, line)
     with pytest.raises(ValueError, match="x: .*identical"):
         T.umeyama_alignment(same, x)
+    with pytest.raises(ValueError, match="x: .*identical"):  # all at the origin: not "collinear"
+        T.umeyama_alignment(np.zeros((6, 3)), x)
+    # each cloud spans a plane, but y's second direction is uncorrelated with x's: the
+    # cross-covariance has rank 1 and no rotation is determined
+    xs = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]])
+    ys = np.array([[1.0, 1, 0], [-1, 1, 0], [0, -1, 0], [0, -1, 0]])
+    with pytest.raises(ValueError, match=r"^x, y: degenerate input, the cross-covariance has rank < 2$"):
+        T.umeyama_alignment(xs, ys)
     with pytest.raises(ValueError, match="y: .*identical"):
         T.umeyama_alignment(x, same + 1e-15)
     with pytest.raises(ValueError, match="x: expected at least 3 points"):
