@@ -93,6 +93,9 @@ EQUIVALENT: dict[str, str] = {
     # _rotations of a pose keeps rows [:4] instead of [:3]: the extra row is 0, and the angle
     # uses a^T b, to which a zero row adds nothing
     "geomloss/metrics/trajectory.py:77:36: 3 -> 4": "a zero 4th row adds nothing to a^T b",
+    "geomloss/metrics/trajectory.py:266:19: <= -> <": "a tolerance's border no input can hit",
+    # det(U) * det(Vh) of orthogonal matrices: +-1 / +-1 has the product's sign
+    "geomloss/metrics/trajectory.py:271:33: * -> /": "+-1 / +-1 has the sign of +-1 * +-1",
     # _umeyama's reflection test det(U) det(Vh) < 0: both are orthogonal, det = +-1, never 0
     "geomloss/metrics/trajectory.py:271:57: < -> <=": "det(U) det(Vh) of orthogonal U, Vh is +-1",
     # metrics.depth._median's 0.5 * (lower + upper middle) only enters median_scale's

@@ -223,8 +223,10 @@ def test_umeyama_raises_on_degenerate_input() -> None:
     # cross-covariance has rank 1 and no rotation is determined
     xs = np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]])
     ys = np.array([[1.0, 1, 0], [-1, 1, 0], [0, -1, 0], [0, -1, 0]])
-    with pytest.raises(ValueError, match=r"^x, y: degenerate input, the cross-covariance has rank < 2$"):
-        T.umeyama_alignment(xs, ys)
+    for tiny in (0.0, 1e-13):  # exactly rank 1, and numerically (d[1] / d[0] ~ 1e-13)
+        ys_t = ys + tiny * np.array([[0.0, 0, 0], [0, 0, 0], [0, 1, 0], [0, -1, 0]])
+        with pytest.raises(ValueError, match=r"^x, y: degenerate input, the cross-covariance"):
+            T.umeyama_alignment(xs, ys_t)
     with pytest.raises(ValueError, match="y: .*identical"):
         T.umeyama_alignment(x, same + 1e-15)
     with pytest.raises(ValueError, match="x: expected at least 3 points"):

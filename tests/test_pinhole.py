@@ -218,6 +218,15 @@ def test_project_gradients_finite_at_and_behind_eps(dtype):
     assert (points.grad[0, :2, 0, :3] == 0).all()
 
 
+def test_project_default_eps_is_1e_3():
+    # By default a point is projected when z > 1e-3 (1 mm): z = 1.005e-3 is, 1e-3 is not
+    # (kills 1e-3 -> 1.01e-3 in the default).
+    z = torch.tensor([1.005e-3, 1e-3], dtype=torch.float64)
+    points = torch.stack((torch.zeros_like(z), torch.zeros_like(z), z)).view(1, 3, 1, 2)
+    pix, _ = project(points, torch.eye(3, dtype=torch.float64))
+    assert (pix[0, :, 0, 0] == 0).all() and (pix[0, :, 0, 1] == BEHIND_CAMERA).all()
+
+
 # --------------------------------------------------------------------------------------------
 # Bad input
 # --------------------------------------------------------------------------------------------
