@@ -96,6 +96,8 @@ EQUIVALENT: dict[str, str] = {
     "geomloss/metrics/trajectory.py:266:19: <= -> <": "a tolerance's border no input can hit",
     # det(U) * det(Vh) of orthogonal matrices: +-1 / +-1 has the product's sign
     "geomloss/metrics/trajectory.py:271:33: * -> /": "+-1 / +-1 has the sign of +-1 * +-1",
+    # scale = sum(d * S) / var_x with S = (1, 1, +-1): d / S is d * S exactly
+    "geomloss/metrics/trajectory.py:275:21: * -> /": "S is +-1: d / S equals d * S",
     # _umeyama's reflection test det(U) det(Vh) < 0: both are orthogonal, det = +-1, never 0
     "geomloss/metrics/trajectory.py:271:57: < -> <=": "det(U) det(Vh) of orthogonal U, Vh is +-1",
     # metrics.depth._median's 0.5 * (lower + upper middle) only enters median_scale's
