@@ -287,6 +287,16 @@ def test_ape_bad_input() -> None:
         T.absolute_trajectory_error(x[None], x[None])
     with pytest.raises(ValueError, match="est"):
         T.absolute_trajectory_error(x, x[:, :2])
+    # the messages give the frame counts, not the coordinates' 3 (kills shape[0] -> shape[1])
+    with pytest.raises(ValueError, match=r"^est: expected 5 frames as gt, got shape \(4, 3\)$"):
+        T.absolute_trajectory_error(x, x[:4])
+    for align in ("sim3", "se3"):
+        with pytest.raises(ValueError, match=r"^gt: expected at least 3 frames .*, got 2$"):
+            T.absolute_trajectory_error(x[:2], x[:2], align=align)
+    with pytest.raises(ValueError, match=r"^y: expected shape \(N, 3\) with N=5, got \(4, 3\)$"):
+        T.umeyama_alignment(x, x[:4])
+    with pytest.raises(ValueError, match=r"^x: expected at least 3 points, got 2$"):
+        T.umeyama_alignment(x[:2], x[:2])
 
 
 # ------------------------------------------------------------------- relative poses, rotations
