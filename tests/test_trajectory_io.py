@@ -123,6 +123,12 @@ def test_writers_bad_input() -> None:
             io.write_kitti(path, np.eye(4))
         with pytest.raises(ValueError, match="poses"):
             io.write_kitti(path, np.full((2, 3, 4), np.nan))
+        # rows other than 3 or 4 are refused, however many poses (kills shape[-2] -> shape[2],
+        # which reads the 4 columns instead)
+        for rows in (2, 5):
+            for write in (io.write_kitti, lambda p, x: io.write_tum(p, [0.0, 1.0], x)):
+                with pytest.raises(ValueError, match=r"^poses: expected shape \(N, 4, 4\) or"):
+                    write(path, np.zeros((2, rows, 4)))
         with pytest.raises(ValueError, match="timestamps"):
             io.write_tum(path, [0.0, 1.0], np.eye(4)[None])
         # (N, 3, 4) KITTI rows are accepted by both writers.
