@@ -245,10 +245,10 @@ def test_evaluate_depth_accepts_torch_and_singleton_dims(dtype: torch.dtype) -> 
 def test_evaluate_depth_valid_range_is_open_at_both_ends() -> None:
     # Valid ground truth is min_depth < gt < max_depth: pixels exactly at 80 m (or at
     # min_depth) are left out, whatever the prediction there (kills gt < max -> <=).
-    gt = np.array([[10.0, 80.0, 20.0, 1e-3]])
-    pred = np.array([[10.0, 1.0, 20.0, 5.0]])
+    gt = np.array([[10.0, 80.0, 20.0, 1e-3, 1.005e-3]])
+    pred = np.array([[10.0, 1.0, 20.0, 5.0, 1.005e-3]])
     res = D.evaluate_depth([gt], [pred], crop=None, median_scaling=False)
-    assert res.mean["abs_rel"] == 0.0 and res.num_pixels.tolist() == [2]
+    assert res.mean["abs_rel"] == 0.0 and res.num_pixels.tolist() == [3]
 
 
 def test_depth_evaluation_without_pixel_counts_has_none() -> None:
@@ -347,6 +347,23 @@ def test_evaluate_make3d_clamps_near_zero_predictions_to_1e_3() -> None:
     res = D.evaluate_make3d([gt], [pred], median_scaling=False)
     p = np.clip(pred[17:38], 1e-3, 70)
     _close(res.mean, ref.depth_errors_ref(gt[17:38].ravel(), p.ravel()), rtol=1e-12)
+
+
+def test_make3d_borders() -> None:
+    # A 2:1 image is its own crop, a 1-row crop is allowed, a zero-row one is not; the ground
+    # truth may have exactly gt_rows rows, gt_rows may be 1, and gt = 70 m is not valid.
+    assert D.make3d_center_crop(np.zeros((50, 100))).shape == (50, 100)
+    assert D.make3d_center_crop(np.zeros((3, 3))).shape == (1, 3)
+    with pytest.raises(ValueError, match="image"):
+        D.make3d_center_crop(np.zeros((5, 1)))
+    gt = np.full((21, 305), 10.0)
+    gt[:, :5] = 70.0
+    pred = np.full((21, 305), 10.0)
+    pred[:, :5] = 1.0
+    res = D.evaluate_make3d([gt], [pred], median_scaling=False)
+    assert res.mean["abs_rel"] == 0.0 and res.num_pixels.tolist() == [21 * 300]
+    res = D.evaluate_make3d([gt], [pred], gt_rows=1, median_scaling=False)
+    assert res.num_pixels.tolist() == [300]
 
 
 def test_evaluate_make3d_nearest_matches_cv2() -> None:

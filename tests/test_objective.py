@@ -331,6 +331,12 @@ def test_ties_between_the_sources_go_to_frame_1() -> None:
     assert l1.item() == 0.75 and dssim.item() == 0.25
 
 
+def test_uses_matches_when_either_match_term_is_on() -> None:
+    for epipolar, reprojection in ((True, False), (False, True), (True, True), (False, False)):
+        c = ObjectiveConfig(use_epipolar=epipolar, use_reprojection=reprojection)
+        assert c.uses_matches == (epipolar or reprojection)
+
+
 def test_config_fields_are_documented() -> None:
     doc = ObjectiveConfig.__doc__ or ""
     for f in fields(ObjectiveConfig):
