@@ -115,6 +115,10 @@ EQUIVALENT: dict[str, str] = {
     "geomloss/masks.py:68:54: 1 -> 2": "the sort path's rank cap binds only at n = 0",
     # masks._image_gradient_magnitude: image is checked to be (B, C, H, W)
     "geomloss/masks.py:111:23: - -> ": "shape[2:] of the 4-d image is shape[-2:]",
+    # trajectory_io._matrix_to_quat (Shepperd): a branch is taken when its candidate is the
+    # largest, i.e. its quaternion component's square is the largest of the four (>= 1/4), so
+    # its radicand 4 q_i^2 is >= 1 (to rounding): a floor of 1.0 instead of 0.0 never binds
+    "geomloss/metrics/trajectory_io.py:162:67: 0.0 -> 1.0": "the chosen radicand 4 z^2 is >= 1",
     # warp._sum_to only gets (B, 3, 3) gradients (g_KRt @ T[:, :3]^T and KRt[..., :3]^T @ g_M):
     # shape[1] is 3, never 1, so the mutant only also sums a B = 1 gradient over dim 0, a copy
     "geomloss/warp.py:225:73: 0 -> 1": "grad.shape[1] is 3; (1, 3, 3) summed on dim 0 is itself",

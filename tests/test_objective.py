@@ -309,6 +309,11 @@ def test_bad_inputs_name_the_argument() -> None:
     coarse = torch.rand(depths.shape[0] + 1, 3, 1, 4, 5, dtype=depths.dtype)  # wrong B
     with pytest.raises(ValueError, match=r"^depths\[1\]: expected"):
         snippet_losses(two, images, [depths, coarse], T_12, T_32, K, matches, valid)
+    # a weight that is a bool is refused by type, not read as 0 or 1 (kills `or` -> `and`)
+    with pytest.raises(TypeError, match=r"^alpha: expected a number, got bool$"):
+        ObjectiveConfig(alpha=True)
+    with pytest.raises(TypeError, match=r"^beta: expected a number, got str$"):
+        ObjectiveConfig(beta="0.1")  # type: ignore[arg-type]
     # a bool or a float is not an int, whatever its value (kills `or` -> `and` in the check)
     for bad in (True, 2.0):
         with pytest.raises(TypeError, match=r"^num_scales: expected an int, got (bool|float)$"):

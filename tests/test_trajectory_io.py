@@ -67,6 +67,31 @@ def test_tum_quaternion_convention() -> None:
         np.testing.assert_allclose(io.read_tum(path)[1][0], P, atol=1e-14)
 
 
+def _quat_to_matrix_ref(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = q / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])  # fmt: skip
+
+
+def test_tum_writer_picks_a_safe_branch_for_every_rotation() -> None:
+    # Shepperd's method divides by the largest of the four candidates (trace, R00, R11, R22).
+    # q = (-0.53, 0, 0.6, 0.6) has y = 0 while R10 and R12 exceed all four candidates: a
+    # branch chosen on them divides by s = 4 y^2 = 0. With 2000 random rotations besides, each
+    # branch is taken with all kinds of values (kills wrong candidates and s's floor).
+    rng = np.random.default_rng(17)
+    qs = np.concatenate([[[-np.sqrt(1 - 0.72), 0.0, 0.6, 0.6]], rng.standard_normal((2000, 4))])
+    poses = np.tile(np.eye(4), (len(qs), 1, 1))
+    poses[:, :3, :3] = [_quat_to_matrix_ref(q) for q in qs]
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "t.txt"
+        io.write_tum(path, np.arange(len(qs), dtype=np.float64), poses)
+        back = io.read_tum(path)[1]
+    np.testing.assert_allclose(back, poses, atol=1e-13)
+
+
 def test_kitti_reader_accepts_real_world_formatting() -> None:
     text = (
         "1.000000e+00 9.043680e-12 2.326809e-11 5.551115e-17 9.043683e-12 1.000000e+00 "
