@@ -416,3 +416,8 @@ def test_scale_factor_and_grid_size_borders():
     with pytest.raises(ValueError, match=r"^width: expected a positive int, got 0$"):
         pixel_grid(2, 0)
     assert pixel_grid(1, 1).tolist() == [[[0.0]], [[0.0]], [[1.0]]]
+    # a bool is not a size even though it is an int (kills `or` -> `and` in the check)
+    with pytest.raises(ValueError, match=r"^height: expected a positive int, got True$"):
+        pixel_grid(True, 3)
+    with pytest.raises(ValueError, match=r"^width: expected a positive int, got 2.0$"):
+        pixel_grid(2, 2.0)  # type: ignore[arg-type]
