@@ -119,8 +119,11 @@ EQUIVALENT: dict[str, str] = {
     # largest, i.e. its quaternion component's square is the largest of the four (>= 1/4), so
     # its radicand 4 q_i^2 is >= 1 (to rounding): a floor of 1.0 instead of 0.0 never binds
     "geomloss/metrics/trajectory_io.py:162:67: 0.0 -> 1.0": "the chosen radicand 4 z^2 is >= 1",
+    "geomloss/metrics/trajectory_io.py:153:42: 0.0 -> 1.0": "the chosen radicand 4 w^2 is >= 1",
     # pinhole.project: flat is (B, 3, HW), so the slice 2:4 ends at the same row as 2:3
     "geomloss/pinhole.py:160:18: 3 -> 4": "flat has 3 rows: [:, 2:4] is [:, 2:3]",
+    # pinhole.scale_intrinsics: rows is a 1-d tensor of 3, whose dim 1 is its dim -1
+    "geomloss/pinhole.py:271:76: - -> ": "unsqueeze(1) of a 1-d tensor is unsqueeze(-1)",
     # warp._sum_to only gets (B, 3, 3) gradients (g_KRt @ T[:, :3]^T and KRt[..., :3]^T @ g_M):
     # shape[1] is 3, never 1, so the mutant only also sums a B = 1 gradient over dim 0, a copy
     "geomloss/warp.py:225:73: 0 -> 1": "grad.shape[1] is 3; (1, 3, 3) summed on dim 0 is itself",

@@ -82,7 +82,12 @@ def test_tum_writer_picks_a_safe_branch_for_every_rotation() -> None:
     # branch chosen on them divides by s = 4 y^2 = 0. With 2000 random rotations besides, each
     # branch is taken with all kinds of values (kills wrong candidates and s's floor).
     rng = np.random.default_rng(17)
-    qs = np.concatenate([[[-np.sqrt(1 - 0.72), 0.0, 0.6, 0.6]], rng.standard_normal((2000, 4))])
+    # ... and 2000 with one component exactly 0 (a quarter each): a branch chosen on anything
+    # but its own component's candidate then meets s = 0 on some of them.
+    zeroed = rng.standard_normal((2000, 4))
+    zeroed[np.arange(2000), np.arange(2000) % 4] = 0.0
+    qs = np.concatenate([[[-np.sqrt(1 - 0.72), 0.0, 0.6, 0.6]], rng.standard_normal((2000, 4)),
+                         zeroed])
     poses = np.tile(np.eye(4), (len(qs), 1, 1))
     poses[:, :3, :3] = [_quat_to_matrix_ref(q) for q in qs]
     with tempfile.TemporaryDirectory() as d:
