@@ -253,12 +253,11 @@ def test_check_intrinsics_accepts_pinholes_and_refuses_bad_ones() -> None:
     # (kills fx > 0 -> >= in the one-read test, and fy > 0 -> >= in the focal-length test)
     with pytest.raises(ValueError, match=r"positive focal lengths K\[0, 0\], K\[1, 1\], got 10, 0$"):
         check_intrinsics(torch.tensor(_K(10.0, 0.0)), "K")
-    invertible = torch.tensor([[0.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # det = -1
-    with pytest.raises(ValueError, match=r"positive focal lengths K\[0, 0\], K\[1, 1\], got 0, 1$"):
-        check_intrinsics(invertible, "K")
-    invertible = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 1.0]])  # det = -1
-    with pytest.raises(ValueError, match=r"positive focal lengths K\[0, 0\], K\[1, 1\], got 1, 0$"):
-        check_intrinsics(invertible, "K")
+    zero_fx = torch.tensor([[0.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # det = -1
+    zero_fy = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 1.0]])  # det = -1
+    for K, got in ((zero_fx, "0, 1"), (zero_fy, "1, 0")):
+        with pytest.raises(ValueError, match=rf"positive focal lengths K\[0, 0\], K\[1, 1\], got {got}$"):
+            check_intrinsics(K, "K")
     # the message names the first bad image, not the first with a focal length below 1
     small_then_bad = torch.tensor([_K(0.5, 0.5), _K(0.5, 0.8), _K(10.0, 0.0)])
     with pytest.raises(ValueError, match=r"got 10, 0$"):

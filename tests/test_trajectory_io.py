@@ -67,29 +67,22 @@ def test_tum_quaternion_convention() -> None:
         np.testing.assert_allclose(io.read_tum(path)[1][0], P, atol=1e-14)
 
 
-def _quat_to_matrix_ref(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])  # fmt: skip
-
-
 def test_tum_writer_picks_a_safe_branch_for_every_rotation() -> None:
-    # Shepperd's method divides by the largest of the four candidates (trace, R00, R11, R22).
-    # q = (-0.53, 0, 0.6, 0.6) has y = 0 while R10 and R12 exceed all four candidates: a
-    # branch chosen on them divides by s = 4 y^2 = 0. With 2000 random rotations besides, each
-    # branch is taken with all kinds of values (kills wrong candidates and s's floor).
+    # Shepperd's method divides by the largest of four candidates (trace, R00, R11, R22), each
+    # 4 q_i^2 - 1 for one quaternion component. A branch chosen on a wrong candidate divides by
+    # s = 0 where its component is 0: q = (-0.53, 0, 0.6, 0.6) has y = 0 while R10 and R12
+    # exceed every candidate, and 2000 quaternions have one component exactly 0 (a quarter
+    # each); 2000 random ones take every branch with all kinds of values (kills wrong
+    # candidates and a wrong floor of the radicand). SciPy builds the matrices (scalar last).
+    from scipy.spatial.transform import Rotation
+
     rng = np.random.default_rng(17)
-    # ... and 2000 with one component exactly 0 (a quarter each): a branch chosen on anything
-    # but its own component's candidate then meets s = 0 on some of them.
     zeroed = rng.standard_normal((2000, 4))
     zeroed[np.arange(2000), np.arange(2000) % 4] = 0.0
     qs = np.concatenate([[[-np.sqrt(1 - 0.72), 0.0, 0.6, 0.6]], rng.standard_normal((2000, 4)),
-                         zeroed])
+                         zeroed])  # fmt: skip
     poses = np.tile(np.eye(4), (len(qs), 1, 1))
-    poses[:, :3, :3] = [_quat_to_matrix_ref(q) for q in qs]
+    poses[:, :3, :3] = Rotation.from_quat(qs).as_matrix()
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "t.txt"
         io.write_tum(path, np.arange(len(qs), dtype=np.float64), poses)
