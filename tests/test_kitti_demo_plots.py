@@ -134,3 +134,20 @@ def test_plot_trajectory_and_training(tmp_path: Path) -> None:
                   "stage": "refine" if s > 30 else "main"} for s in range(1, 41)],
     }
     _png(demo.plot_training(hist, tmp_path / "demo_training.png"))
+
+
+def test_demo_refuses_data_of_another_pass_count(tmp_path: Path) -> None:
+    """The demo reuses its data folder only if it was generated with the same ``--passes``."""
+    import json
+
+    root = tmp_path / "data"
+    for sub in ("raw", "splits/eigen_zhou/train_files.txt", "splits/eigen/test_files.txt",
+                "odometry", "gt"):
+        (root / sub).parent.mkdir(parents=True, exist_ok=True)
+        (root / sub).mkdir() if "." not in sub else (root / sub).write_text("")
+    (root / "synthetic.json").write_text(json.dumps({"passes": 2}))
+    args = demo._parser().parse_args(["--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match="--passes 2"):
+        demo._data(args, 0.0)
+    args = demo._parser().parse_args(["--out", str(tmp_path), "--passes", "2"])
+    assert demo._data(args, 0.0)["raw"] == root / "raw"

@@ -482,3 +482,66 @@ def test_unrecorded_data_set_refused(tmp_path: Path) -> None:
         generate(tmp_path, **small)
     generate(tmp_path, overwrite=True, **small)
     assert (tmp_path / "synthetic.json").is_file()
+
+
+# ---------------------------------------------------------------------------------------------
+# repeated passes through the training street
+# ---------------------------------------------------------------------------------------------
+
+
+def _files(root: Path, drive: str) -> dict[str, bytes]:
+    out = {}
+    for base in (root / "raw" / drive, root / "gt" / Path(drive).name):
+        for p in sorted(base.rglob("*")):
+            if p.is_file():
+                out[str(p.relative_to(root))] = p.read_bytes()
+    return out
+
+
+def test_passes(tiny, tmp_path: Path) -> None:
+    one = tiny()
+    two = generate(tmp_path / "two", passes=2, **TINY)
+    again = "2011_09_26/2011_09_26_drive_0003_sync"
+    assert one.train_drives == (one.train_drive,)
+    assert two.train_drives == (two.train_drive, again)
+    assert two.frames[again] == TINY["frames"]
+    assert json.loads((two.root / "synthetic.json").read_text())["passes"] == 2
+    # The first pass and the test drive are the standard data, byte for byte.
+    for drive in (one.train_drive, one.test_drive):
+        assert _files(one.root, drive) == _files(two.root, drive)
+    # Both passes are in the training split (the same frame numbers), none in the test split.
+    lines = two.train_split.read_text().splitlines()
+    firsts = [ln.split()[1] for ln in lines if ln.startswith(two.train_drive + " ")]
+    seconds = [ln.split()[1] for ln in lines if ln.startswith(again + " ")]
+    assert firsts == seconds and len(firsts) + len(seconds) == len(lines)
+    assert firsts == [ln.split()[1] for ln in one.train_split.read_text().splitlines()]
+    assert again not in two.test_split.read_text()
+    # The second pass drives the same street with another motion: positions near the first
+    # pass's path (lane offset + sway < 1 m), the length within 0.85-1.15x, other steps.
+    a, b = _traj(two, two.train_drive), _traj(two, again)
+    pa, pb = a["T_w_imu"][:, :3, 3], b["T_w_imu"][:, :3, 3]
+    dense = np.concatenate([np.linspace(pa[i], pa[i + 1], 50) for i in range(len(pa) - 1)])
+    lateral = np.min(np.linalg.norm(pb[:, None, :2] - dense[None, :, :2], axis=-1), axis=1)
+    inside = np.linalg.norm(pb[:, :2] - pb[0, :2], axis=1) < 0.9 * np.linalg.norm(
+        pa[-1, :2] - pa[0, :2])
+    assert (lateral[inside] < 1.0).all()
+    la, lb = (np.linalg.norm(np.diff(p, axis=0), axis=1).sum() for p in (pa, pb))
+    assert 0.8 < lb / la < 1.2
+    assert np.abs(np.diff(pa, axis=0) - np.diff(pb, axis=0)).max() > 5e-3
+    assert not np.array_equal(a["gain_02"], b["gain_02"])
+    # Its traffic is its own: no car in its footprint, cars in its lane stay > 9 m ahead.
+    for i in range(len(pb)):
+        T = b["T_w_imu"][i]
+        loc = (b["T_w_cars"][i, :, :3, 3] - T[:3, 3]) @ T[:3, :3]
+        assert ((np.abs(loc[:, 0]) > 4.2) | (np.abs(loc[:, 1]) > 2.0)).all()
+        assert (loc[np.abs(loc[:, 1]) < 1.0, 0] > 9.0).all()
+
+
+def test_passes_bad_values(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    for bad in (0, -1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="passes"):
+            generate(tmp_path / "bad", passes=bad, **TINY)
+    assert not (tmp_path / "bad").exists()
+    with pytest.raises(SystemExit):
+        main(["--out", str(tmp_path / "bad"), "--passes", "0"])
+    assert "--passes: expected an integer >= 1, got 0" in capsys.readouterr().err

@@ -81,16 +81,21 @@ def _data(args: argparse.Namespace, t0: float) -> dict[str, Path]:
     knobs = Inconsistency(exposure=args.exposure, exposure_gradient=args.exposure_gradient,
                           light_blobs=args.light_blobs, cars=args.cars)
     if not all(p.exists() for p in paths.values()):
-        _log(f"generating synthetic KITTI ({args.frames} + {args.test_frames} frames, "
-             f"{args.gen_size[0]}x{args.gen_size[1]}, {knobs}) in {root}", t0)
+        _log(f"generating synthetic KITTI ({args.passes} x {args.frames} + {args.test_frames} "
+             f"frames, {args.gen_size[0]}x{args.gen_size[1]}, {knobs}) in {root}", t0)
         generate(root, frames=args.frames, test_frames=args.test_frames, seed=args.seed,
                  size=tuple(args.gen_size), workers=args.jobs, lidar_azimuths=512,
-                 inconsistency=knobs)
+                 inconsistency=knobs, passes=args.passes)
     else:
         written = root / "inconsistency.json"
         if written.exists() and Inconsistency(**json.loads(written.read_text())) != knobs:
             raise SystemExit(f"demo: {root} holds data generated with other settings "
                              f"({written.read_text().strip()}); delete it or choose another --out")
+        record = root / "synthetic.json"
+        passes = json.loads(record.read_text()).get("passes", 1) if record.exists() else 1
+        if passes != args.passes:
+            raise SystemExit(f"demo: {root} holds data generated with --passes {passes}; "
+                             "delete it or choose another --out")
         _log(f"reusing synthetic KITTI in {root}", t0)
     return paths
 
@@ -412,6 +417,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="outputs/demo", help="data, runs and results folder")
     p.add_argument("--frames", type=int, default=160, help="frames of the training drive")
     p.add_argument("--test-frames", type=int, default=40, help="frames of the test drive")
+    p.add_argument("--passes", type=int, default=1,
+                   help="drives through the training street (--frames each), each with its own "
+                        "speed, lane offset and traffic")
     p.add_argument("--gen-size", type=int, nargs=2, default=(96, 320), metavar=("H", "W"),
                    help="rendered image size")
     p.add_argument("--size", type=int, nargs=2, default=(64, 208), metavar=("H", "W"),
@@ -493,7 +501,9 @@ def _write_report(args: argparse.Namespace, out: Path, results: dict[str, dict],
     ``cpu``, in seconds.
     """
     wall, t_train, cpu = times["wall"], times["train"], times["cpu"]
-    setting = (f"synthetic KITTI: {args.frames} training frames, test drive {args.test_frames} "
+    passes = f"{args.passes} x " if args.passes > 1 else ""
+    setting = (f"synthetic KITTI: {passes}{args.frames} training frames, test drive "
+               f"{args.test_frames} "
                f"frames; {args.size[0]}x{args.size[1]} (depth encoder /{args.depth_downsample}), "
                f"ResNet-{args.resnet}, batch {args.batch_size}, {args.steps} steps per run, "
                f"{args.num_scales} scales, flip {args.flip}, depth terms {args.depth_variant}, "

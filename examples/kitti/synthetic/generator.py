@@ -29,7 +29,7 @@ from examples.kitti.cli import add_common_flags, make_parser
 from examples.kitti.errors import UserError, reported
 from examples.kitti.formats import EARTH_RADIUS  # the packets invert oxts_to_poses
 from examples.kitti.synthetic.render import camera_response, cast_lidar, render_view
-from examples.kitti.synthetic.scene import CAR_MODES, Scene, build_scene
+from examples.kitti.synthetic.scene import CAR_MODES, Scene, build_scene, with_traffic
 
 try:  # tqdm is in the "examples" extra; the generator works without it.
     from tqdm import tqdm
@@ -53,6 +53,7 @@ LIGHT_BLOB_SIGMA = (0.10, 0.25)     # their standard deviation, fraction of the 
 # Last entries of the RNG seeds [seed, drive, frame, stream] (frame noise uses 7), and of
 # [seed, drive, stream] for the extra cars: every knob draws from its own stream.
 _STREAM_EXPOSURE, _STREAM_GRADIENT, _STREAM_BLOBS, _STREAM_CARS = 101, 102, 103, 104
+_STREAM_PASS = 105                  # a repeated pass's speed, lane offset and traffic
 
 
 def _number(name: str, value: object, lo: float, hi: float | None) -> float:
@@ -133,6 +134,8 @@ class SyntheticKitti:
     size: tuple[int, int]         # (H, W)
     frames: dict[str, int] = field(default_factory=dict)   # drive folder -> frame count
     seconds: float = 0.0
+    # Every pass through the training street, train_drive first (drives 0001, 0003, 0004, ...).
+    train_drives: tuple[str, ...] = ()
 
     def drive_dir(self, drive: str) -> Path:
         return self.raw_root / drive
@@ -267,8 +270,17 @@ class _Drive:
 
 
 def _make_drive(seed: int, number: int, n: int, date: str, size: tuple[int, int],
-                inc: Inconsistency) -> _Drive:
+                inc: Inconsistency, street: _Drive | None = None) -> _Drive:
+    """Drive ``number`` of ``n`` frames: through a new street, or again through ``street``'s.
+
+    A repeated pass (``street`` given) keeps the street (road, buildings, parked cars, sun),
+    draws its own speed profile (rescaled so that it covers ``street``'s arclength x U(0.85,
+    1.15)), lane offset (U(-0.5, 0.5) m), sway, suspension, exposure and moving traffic: the
+    same places seen with other motions.
+    """
     rng = np.random.default_rng([seed, number])
+    # Draws of a repeated pass only, from their own stream: a first pass draws what it always drew.
+    again = np.random.default_rng([seed, number, _STREAM_PASS]) if street is not None else None
     dt = 0.1036 + rng.normal(0.0, 0.0004, n)
     times = np.concatenate([[0.0], np.cumsum(dt[1:])])
     fine = np.linspace(0.0, times[-1] + 0.2, max(50, 20 * n))
@@ -276,12 +288,18 @@ def _make_drive(seed: int, number: int, n: int, date: str, size: tuple[int, int]
     a1, p1, f1 = rng.uniform(1.5, 3.0), rng.uniform(0, 6.3), 1 / rng.uniform(8.0, 14.0)
     a2, p2, f2 = rng.uniform(0.5, 1.2), rng.uniform(0, 6.3), 1 / rng.uniform(3.0, 5.0)
 
+    gain_v = 1.0
+
     def speed(t: np.ndarray) -> np.ndarray:
         v = v_mean + a1 * np.sin(2 * np.pi * f1 * t + p1) + a2 * np.sin(2 * np.pi * f2 * t + p2)
-        return np.maximum(v, 2.5)
+        return gain_v * np.maximum(v, 2.5)
 
     vf = speed(fine)
     sf = np.concatenate([[0.0], np.cumsum((vf[1:] + vf[:-1]) / 2 * np.diff(fine))])
+    if again is not None:
+        gain_v = street.s_ego[-1] * again.uniform(0.85, 1.15) / max(float(np.interp(
+            times[-1], fine, sf)), 1e-9)
+        vf, sf = gain_v * vf, gain_v * sf
     s_ego = np.interp(times, fine, sf)
     length = max(s_ego[-1], 1.0)
     width = float(np.clip(0.12 * length, 8.0, 25.0))
@@ -290,12 +308,18 @@ def _make_drive(seed: int, number: int, n: int, date: str, size: tuple[int, int]
              (0.72 * length, width, -sign * rng.uniform(1 / 90, 1 / 45)),
              (length + 70.0, 20.0, sign * rng.uniform(1 / 120, 1 / 60))]
     texel_scale = float(np.clip(2.0 ** np.round(np.log2(FULL_SIZE[1] / size[1])), 1.0, 4.0))
-    scene = build_scene(rng, -45.0, length + 170.0, turns, texel_scale, s_ego, times,
-                               inc.cars, np.random.default_rng([seed, number, _STREAM_CARS]))
+    if street is None:
+        scene = build_scene(rng, -45.0, length + 170.0, turns, texel_scale, s_ego, times,
+                            inc.cars, np.random.default_rng([seed, number, _STREAM_CARS]))
+        offset = 0.0
+    else:
+        scene = with_traffic(street.scene, again, s_ego, times, inc.cars,
+                             np.random.default_rng([seed, number, _STREAM_CARS]))
+        offset = again.uniform(-0.5, 0.5)
 
     # Lane keeping with a little sway, suspension pitch / roll and bounce.
     sway_a, sway_f, sway_p = rng.uniform(0.1, 0.25), 1 / rng.uniform(5.0, 9.0), rng.uniform(0, 6.3)
-    lat = -1.75 + sway_a * np.sin(2 * np.pi * sway_f * times + sway_p)
+    lat = -1.75 + offset + sway_a * np.sin(2 * np.pi * sway_f * times + sway_p)
     dlat = sway_a * 2 * np.pi * sway_f * np.cos(2 * np.pi * sway_f * times + sway_p)
     v = speed(times)
     accel = np.gradient(v, times) if n > 1 else np.zeros(n)
@@ -567,9 +591,10 @@ def _write_splits(data: SyntheticKitti, n_train: int, n_test: int) -> None:
         "".join(f"{data.test_drive} {i:010d} l\n" for i in range(1, n_test - 1)))
     inner = list(range(1, n_train - 1))
     val = inner[5::10]
+    drives = data.train_drives or (data.train_drive,)
     data.train_split.write_text(
-        "".join(f"{data.train_drive} {i} l\n" for i in inner if i not in val))
-    data.val_split.write_text("".join(f"{data.train_drive} {i} l\n" for i in val))
+        "".join(f"{d} {i} l\n" for d in drives for i in inner if i not in val))
+    data.val_split.write_text("".join(f"{d} {i} l\n" for d in drives for i in val))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -627,7 +652,7 @@ def generate(out_dir: str | os.PathLike, frames: int = 200, seed: int = 0,
              date: str = DATE, workers: int | None = None, lidar_azimuths: int | None = None,
              progress: bool = False,
              inconsistency: Inconsistency | None = None,
-             overwrite: bool = False) -> SyntheticKitti:
+             overwrite: bool = False, passes: int = 1) -> SyntheticKitti:
     """Write a synthetic KITTI-format data set under ``out_dir`` (layout: module docstring).
 
     Args:
@@ -652,6 +677,12 @@ def generate(out_dir: str | os.PathLike, frames: int = 200, seed: int = 0,
             model, exposure ramps, light blobs, moving cars); None = ``Inconsistency()``, the
             standard data. Recorded in ``inconsistency.json`` at the root.
         overwrite: replace a data set of other settings (see ``out_dir``).
+        passes: drives through the training street, each of ``frames`` frames and in the
+            training split: the first is ``_0001_sync``, the others ``_0003_sync``, ``_0004_sync``,
+            ... drive the same street again with their own speed (covering the first's length
+            x U(0.85, 1.15)), lane offset (U(-0.5, 0.5) m), sway, exposure and moving traffic.
+            A street seen with several motions cannot tell a pose network its motion (one pass:
+            every place comes with exactly one). 1 (the default) gives the standard data.
 
     Returns:
         A :class:`SyntheticKitti` with the paths and frame counts.
@@ -674,7 +705,7 @@ def generate(out_dir: str | os.PathLike, frames: int = 200, seed: int = 0,
     cv2.setNumThreads(1)
     try:
         return _generate(out_dir, frames, seed, size, test_frames, date, workers,
-                         lidar_azimuths, progress, inconsistency, t_start, overwrite)
+                         lidar_azimuths, progress, inconsistency, t_start, overwrite, passes)
     finally:
         cv2.setNumThreads(cv_threads)
 
@@ -682,9 +713,12 @@ def generate(out_dir: str | os.PathLike, frames: int = 200, seed: int = 0,
 def _generate(out_dir: str | os.PathLike, frames: int, seed: int, size: tuple[int, int],
               test_frames: int | None, date: str, workers: int | None,
               lidar_azimuths: int | None, progress: bool, inc: Inconsistency,
-              t_start: float, overwrite: bool = False) -> SyntheticKitti:
+              t_start: float, overwrite: bool = False, passes: int = 1) -> SyntheticKitti:
     if frames < 3:
         raise ValueError(f"frames must be >= 3 (3-frame snippets), got {frames}")
+    if isinstance(passes, bool) or not isinstance(passes, numbers.Integral) or passes < 1:
+        raise ValueError(f"passes must be an integer >= 1, got {passes!r}")
+    passes = int(passes)
     test_frames = max(5, frames // 4) if test_frames is None else test_frames
     if test_frames < 3:
         raise ValueError(f"test_frames must be >= 3, got {test_frames}")
@@ -696,7 +730,7 @@ def _generate(out_dir: str | os.PathLike, frames: int, seed: int, size: tuple[in
         lidar_azimuths = max(256, round(2083 * min(1.0, W / FULL_SIZE[1])))
     _claim(root, {"frames": frames, "test_frames": test_frames, "seed": seed, "size": [H, W],
                   "date": date, "lidar_azimuths": lidar_azimuths,
-                  "inconsistency": asdict(inc)}, overwrite)
+                  "inconsistency": asdict(inc), "passes": passes}, overwrite)
     raw_root = root / "raw"
     date_dir = raw_root / date
     date_dir.mkdir(parents=True, exist_ok=True)
@@ -704,6 +738,8 @@ def _generate(out_dir: str | os.PathLike, frames: int, seed: int, size: tuple[in
     _write_calib(cal, date_dir)
     drives = [_make_drive(seed, TRAIN_DRIVE, frames, date, (H, W), inc),
               _make_drive(seed, TEST_DRIVE, test_frames, date, (H, W), inc)]
+    drives += [_make_drive(seed, TEST_DRIVE + k, frames, date, (H, W), inc, street=drives[0])
+               for k in range(1, passes)]
     (root / "inconsistency.json").write_text(json.dumps(asdict(inc), indent=2) + "\n")
     data = SyntheticKitti(
         root=root, raw_root=raw_root, date=date, calib_dir=date_dir,
@@ -715,7 +751,8 @@ def _generate(out_dir: str | os.PathLike, frames: int, seed: int, size: tuple[in
         train_split=root / "splits" / "eigen_zhou" / "train_files.txt",
         val_split=root / "splits" / "eigen_zhou" / "val_files.txt",
         gt_dir=root / "gt", size=(H, W),
-        frames={d.folder: len(d.times) for d in drives})
+        frames={d.folder: len(d.times) for d in drives},
+        train_drives=tuple(d.folder for d in drives if d.number != TEST_DRIVE))
     poses, poses_o = [], []
     for d in drives:
         ddir = raw_root / d.folder
@@ -797,6 +834,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--date", default=DATE, help="raw date folder name, YYYY_MM_DD")
     ap.add_argument("--overwrite", action="store_true",
                     help="replace a data set of other settings in --out (refused otherwise)")
+    ap.add_argument("--passes", type=int, default=1,
+                    help="drives through the training street, each of --frames frames with "
+                         "its own speed, lane offset and traffic (default 1)")
     g = ap.add_argument_group("photometric inconsistency (see Inconsistency)")
     g.add_argument("--exposure", type=float, default=None, metavar="E",
                    help="per-frame gains i.i.d. within [1/(1+E), 1+E] (0: constant 1) instead "
@@ -822,9 +862,12 @@ def _main(argv: list[str]) -> None:
     except (TypeError, ValueError) as e:   # name the flag, not the field
         name, _, rest = str(e).partition(":")
         ap.error(f"--{name.replace('_', '-')}:{rest}")
+    if args.passes < 1:
+        ap.error(f"--passes: expected an integer >= 1, got {args.passes}")
     d = generate(args.out, frames=args.frames, seed=args.seed, size=tuple(args.size),
                  test_frames=args.test_frames, date=args.date, workers=args.workers,
-                 progress=not args.no_progress, inconsistency=inc, overwrite=args.overwrite)
+                 progress=not args.no_progress, inconsistency=inc, overwrite=args.overwrite,
+                 passes=args.passes)
     total = sum(d.frames.values())
     print(f"wrote {total} frames ({', '.join(f'{k}: {v}' for k, v in d.frames.items())}) at "
           f"{d.size[0]}x{d.size[1]} to {d.root} in {d.seconds:.1f} s")

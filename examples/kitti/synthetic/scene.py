@@ -13,7 +13,7 @@ per-pixel footprint; geometric edges are not super-sampled.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -391,6 +391,8 @@ class Scene:
     ground_tex: int
     sky_tex: int
     sun: np.ndarray
+    paints: tuple[int, ...] = ()    # the texture indices a moving car's body / glass draws from
+    glass: tuple[int, ...] = ()
     n_static: int = field(init=False)
 
     def __post_init__(self) -> None:
@@ -425,18 +427,35 @@ def build_scene(rng: np.random.Generator, s_min: float, s_max: float, turns: lis
     tex = _textures(rng, texel_scale)
     static = Boxes.concat([b for side in (-1.0, 1.0)
                            for b in _street_side(rng, road, side, s_min, s_max, tex)])
-    movers = _traffic(rng, ego_s, ego_t, tex)
+    movers = _traffic(rng, ego_s, ego_t, tex.paints, tex.glass)
     az = rng.uniform(-np.pi, np.pi)
     sun = np.array([np.cos(0.6) * np.cos(az), np.cos(0.6) * np.sin(az), np.sin(0.6)])
+    movers = _car_mode(movers, cars, car_rng, tex.paints, tex.glass)
+    return Scene(road, static, movers, tex.bank, tex.ground, tex.sky, sun, tuple(tex.paints),
+                 tuple(tex.glass))
+
+
+def with_traffic(scene: Scene, rng: np.random.Generator, ego_s: np.ndarray, ego_t: np.ndarray,
+                 cars: str = "default", car_rng: np.random.Generator | None = None) -> Scene:
+    """``scene``'s street with new moving traffic for another drive (``ego_s``, ``ego_t``) through
+    it, drawn as :func:`build_scene` draws it (``cars``, ``car_rng`` likewise): the cars ahead
+    of the ego vehicle stay ahead of *this* drive."""
+    paints, glass = list(scene.paints), list(scene.glass)
+    movers = _traffic(rng, ego_s, ego_t, paints, glass)
+    return replace(scene, cars=_car_mode(movers, cars, car_rng, paints, glass))
+
+
+def _car_mode(movers: MovingCars, cars: str, car_rng: np.random.Generator | None,
+              paints: list[int], glass: list[int]) -> MovingCars:
     if cars == "none":
-        movers = movers.select(np.zeros(len(movers.s0), bool))
-    elif cars == "many":
+        return movers.select(np.zeros(len(movers.s0), bool))
+    if cars == "many":
         if car_rng is None:
             raise ValueError('cars="many" needs car_rng')
-        movers = _platoons(car_rng, movers, tex.paints, tex.glass)
-    elif cars != "default":
+        return _platoons(car_rng, movers, paints, glass)
+    if cars != "default":
         raise ValueError(f"cars: expected one of {CAR_MODES}, got {cars!r}")
-    return Scene(road, static, movers, tex.bank, tex.ground, tex.sky, sun)
+    return movers
 
 
 def _road(rng: np.random.Generator, s_min: float, s_max: float, turns: list[tuple]) -> Road:
@@ -539,7 +558,7 @@ def _street_side(rng: np.random.Generator, road: Road, side: float, s_min: float
 
 
 def _traffic(rng: np.random.Generator, ego_s: np.ndarray, ego_t: np.ndarray,
-             tex: _Textures) -> MovingCars:
+             paints: list[int], glass: list[int]) -> MovingCars:
     """Moving cars: one or two ahead in the ego lane (kept >= 9 m ahead at all times) and
     oncoming cars in the other lane, over the whole drive."""
     duration = max(float(ego_t[-1] - ego_t[0]), 1e-3)
@@ -560,8 +579,8 @@ def _traffic(rng: np.random.Generator, ego_s: np.ndarray, ego_t: np.ndarray,
         v.append(-rng.uniform(7.0, 12.0))
         lane.append(1.75 + rng.uniform(-0.2, 0.2))
     n = len(s0)
-    return MovingCars(np.array(s0), np.array(v), np.array(lane), rng.choice(tex.paints, n),
-                      rng.choice(tex.glass, n), rng.uniform(0, 5, (n, 2)))
+    return MovingCars(np.array(s0), np.array(v), np.array(lane), rng.choice(paints, n),
+                      rng.choice(glass, n), rng.uniform(0, 5, (n, 2)))
 
 
 def _platoons(rng: np.random.Generator, cars: MovingCars, paints: list[int],
