@@ -105,6 +105,15 @@ def test_depth_variant_reaches_every_stage() -> None:
     assert train_mod.objective_config(a).depth_variant == "mean_aligned"  # the paper's
 
 
+def test_alpha_reaches_every_stage() -> None:
+    a = train_mod.parse_args(["--data", "x", "--config", "mask", "--steps", "8",
+                              "--alpha", "0.85"])
+    assert {train_mod.stage_config(a, i)[1].alpha for i in range(8)} == {0.85}
+    a = train_mod.parse_args(["--data", "x", "--config", "mask"])
+    assert train_mod.objective_config(a).alpha == 0.15  # the paper's
+    assert "alpha" in train_mod.SETTINGS  # a resume with another --alpha is refused
+
+
 def test_learning_rate_schedule(tiny, tmp_path) -> None:
     a = train_mod.parse_args(["--data", "x", "--steps", "8", "--lr", "0.5"])
     assert [train_mod.learning_rate(a, i) for i in range(8)] == [0.5] * 8  # the paper: constant

@@ -93,6 +93,27 @@ def test_mean_aligned_multiview_term_biases_the_pose_under_forward_motion(
     assert mean_aligned > 2 * projected and projected < 1.0, (mean_aligned, projected)
 
 
+def test_ssim_shortens_the_forward_step(clean_small: Path) -> None:
+    """Pinned from the study: started at the true pose with the true depth, the SSIM term's
+    optimum makes the step to the frame ahead shorter than the step from the frame behind
+    (|t_32| / |t_12| 4 % below the truth: warping the frame ahead magnifies it, warping the
+    frame behind shrinks it, and SSIM's contrast term scores the magnified image's resampling
+    blur), the L1 term's does not (measured: 0.958 against 0.993 of the true ratio)."""
+    s = load_snippets(clean_small, [3, 7])
+
+    def ratio_to_truth(alpha: float) -> float:
+        T_12, T_32 = free_poses(s, replace(ABLATIONS["baseline"], alpha=alpha), s["T_12"],
+                                s["T_32"], steps=200)
+
+        def ratio(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+            return b[:, :3, 3].norm(dim=1) / a[:, :3, 3].norm(dim=1)
+
+        return float((ratio(T_12, T_32) / ratio(s["T_12"], s["T_32"])).mean())
+
+    ssim, l1 = ratio_to_truth(0.0), ratio_to_truth(1.0)
+    assert ssim < l1 - 0.02 and abs(l1 - 1.0) < 0.02, (ssim, l1)
+
+
 @pytest.mark.skipif(not os.environ.get("GEOMLOSS_TEST_SLOW"),
                     reason="minutes of training; set GEOMLOSS_TEST_SLOW=1")
 def test_rung_c_networks_overfit_eight_snippets(tmp_path: Path) -> None:

@@ -145,7 +145,7 @@ def _train(args: argparse.Namespace, dump: Path, t0: float) -> dict[str, Path]:
                    "--num-scales", str(args.num_scales), "--depth-output", args.depth_output,
                    "--pose-scale", str(args.pose_scale), "--pose-channels", args.pose_channels,
                    "--depth-downsample", str(args.depth_downsample), "--flip", args.flip,
-                   "--depth-variant", args.depth_variant]
+                   "--depth-variant", args.depth_variant, "--alpha", str(args.alpha)]
             if args.lr_decay_at is not None:
                 cmd += ["--lr-decay-at", str(args.lr_decay_at)]
             log = open(runs[c] / "train.log", "w")  # noqa: SIM115 (closed when it ends)
@@ -452,6 +452,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--light-blobs", type=float, default=0.0, help="moving light / shadow")
     p.add_argument("--cars", default="default", choices=("default", "none", "many"),
                    help="moving cars")
+    p.add_argument("--alpha", type=float, default=0.15,
+                   help="weight of the L1 photometric term (1 - alpha weighs SSIM)")
     p.add_argument("--depth-variant", default="projected", choices=("mean_aligned", "projected"),
                    help="depth comparison of the consistency terms: the exact one (projected "
                    "depth z_s) or the paper's mean alignment, which biases the pose")
@@ -507,6 +509,7 @@ def _write_report(args: argparse.Namespace, out: Path, results: dict[str, dict],
                f"frames; {args.size[0]}x{args.size[1]} (depth encoder /{args.depth_downsample}), "
                f"ResNet-{args.resnet}, batch {args.batch_size}, {args.steps} steps per run, "
                f"{args.num_scales} scales, flip {args.flip}, depth terms {args.depth_variant}, "
+               + (f"L1 weight {args.alpha:g}, " if args.alpha != 0.15 else "") +
                f"seed {args.seed}")
     timing = (f"demo wall time {wall:.0f} s (training {t_train:.0f} s), CPU time {cpu:.0f} s, "
               f"{os.cpu_count()} cores")

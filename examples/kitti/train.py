@@ -101,7 +101,7 @@ SETTINGS = (
     "data", "config", "pretrain_steps", "refine_steps", "batch_size", "lr", "lr_decay_at",
     "lr_decay", "beta1", "beta2", "resnet", "pretrained", "pose_channels", "rotation",
     "min_depth", "max_depth", "depth_output", "depth_downsample", "pose_scale", "num_scales",
-    "beta", "depth_variant", "seed",
+    "alpha", "beta", "depth_variant", "seed",
     "clip_grad", "no_augment", "flip",
 )
 
@@ -185,6 +185,9 @@ def _objective_flags(g: argparse._ArgumentGroup) -> None:
     g.add_argument(
         "--num-scales", type=int, default=None, help="depth scales in the loss (default: config's)"
     )
+    g.add_argument("--alpha", type=float, default=None,
+                   help="weight of the L1 photometric term, 1 - alpha weighs SSIM (default: the "
+                        "configuration's, the paper's 0.15)")
     g.add_argument("--beta", type=float, default=None,
                    help="smoothness weight (default: the configuration's, the paper's 0.1)")
     g.add_argument("--depth-variant", default=None, choices=("mean_aligned", "projected"),
@@ -273,10 +276,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 
 def objective_config(args: argparse.Namespace) -> ObjectiveConfig:
-    """The ablation row ``--config`` (with ``--num-scales``, ``--beta``, ``--depth-variant``)."""
+    """The ablation row ``--config`` (with ``--num-scales``, ``--alpha``, ``--beta``,
+    ``--depth-variant``)."""
     cfg = ABLATIONS[args.config]
     if getattr(args, "num_scales", None):
         cfg = dataclasses.replace(cfg, num_scales=args.num_scales)
+    if getattr(args, "alpha", None) is not None:
+        cfg = dataclasses.replace(cfg, alpha=args.alpha)
     if getattr(args, "beta", None) is not None:
         cfg = dataclasses.replace(cfg, beta=args.beta)
     if getattr(args, "depth_variant", None) is not None:
