@@ -5,8 +5,10 @@
 Each argument is a finished demo ``--out`` folder (its data and the ``baseline`` and ``mask``
 checkpoints). For the training drive (sequence 00) and the test drive (09) it compares the
 **mean direction of travel** between consecutive frames (the translation of the target camera in
-the previous camera's frame, as azimuth to the right and elevation up, in degrees) of the truth
-and of each network, and scores on the test drive the 3-frame snippet ATE of
+the previous camera's frame, as azimuth to the right and elevation up, in degrees) and the mean
+ratio of the two steps' lengths ``|t_32| / |t_12|`` (the step to the frame ahead over the step
+from the frame behind) of the truth and of each network, and scores on the test drive the
+3-frame snippet ATE of
 
 * constant straight-ahead motion (the demo's trivial row);
 * **mean odometry**: the training drive's mean true motion, as one constant for every snippet
@@ -49,6 +51,11 @@ def _direction(T: np.ndarray) -> tuple[float, float]:
     return float(np.degrees(np.arctan2(x, z))), float(np.degrees(np.arctan2(-y, z)))
 
 
+def _length_ratio(T_12: np.ndarray, T_32: np.ndarray) -> float:
+    return float(np.mean(np.linalg.norm(T_32[:, :3, 3], axis=1)
+                         / np.linalg.norm(T_12[:, :3, 3], axis=1)))
+
+
 def _mean_pose(T: np.ndarray) -> np.ndarray:
     return se3_exp(se3_log(torch.from_numpy(T)).mean(0)).numpy()
 
@@ -73,6 +80,7 @@ def main(folders: list[str]) -> str:
     cpu = torch.device("cpu")
     dirs = ["| seed | drive | truth | " + " | ".join(lab for _, lab in RUNS) + " |",
             "|---|---|---|" + "---|" * len(RUNS)]
+    ratios = list(dirs[:2])
     ates = ["| seed | straight-ahead | mean odometry (true, training drive) | "
             + " | ".join(f"{lab} | {lab}: its training-drive mean" for _, lab in RUNS) + " |",
             "|---|---|---|" + "---|---|" * len(RUNS)]
@@ -93,6 +101,8 @@ def main(folders: list[str]) -> str:
             cells = [_direction(_truth(T_w)[0])] + [_direction(pred[c][seq][0]) for c, _ in RUNS]
             dirs.append(f"| {tag} | {name} | " + " | ".join(
                 f"{a:+.2f}° / {e:+.2f}°" for a, e in cells) + " |")
+            r = [_length_ratio(*_truth(T_w))] + [_length_ratio(*pred[c][seq]) for c, _ in RUNS]
+            ratios.append(f"| {tag} | {name} | " + " | ".join(f"{v:.3f}" for v in r) + " |")
         _, T_w = _sequence(folder, "09")
         K = len(T_w) - 2
 
@@ -105,7 +115,9 @@ def main(folders: list[str]) -> str:
             row += [ate(*pred[config]["09"]), ate(*_constant(*pred[config]["00"], K))]
         ates.append(f"| {tag} | " + " | ".join(f"{v:.4f}" for v in row) + " |")
     text = ("Mean direction of travel between consecutive frames, azimuth (right) / elevation "
-            "(up):\n\n" + "\n".join(dirs) + "\n\n3-frame snippet ATE on the test drive (m):\n\n"
+            "(up):\n\n" + "\n".join(dirs) + "\n\nMean ratio of the two steps' lengths, "
+            "|t_32| / |t_12|:\n\n" + "\n".join(ratios)
+            + "\n\n3-frame snippet ATE on the test drive (m):\n\n"
             + "\n".join(ates) + "\n")
     return text
 

@@ -13,7 +13,9 @@
    scales, SfMLearner's pose widths with a 0.1 output scale, Adam 5e-4 (÷10 for the last
    quarter), 1000 steps of batch 2, colour jitter but no flips (``--flip``: a flipped video
    shows the mirrored camera rig, whose constant heading offset then averages out of what the
-   pose network can learn). The full objective's consistency terms compare depths exactly
+   pose network can learn), the L1 term weighted 0.85 against SSIM's 0.15 (``--alpha``; the
+   paper weighs them the other way round, but at this resolution SSIM's optimum shortens the
+   step to the frame ahead by 4-5 %). The full objective's consistency terms compare depths exactly
    (``--depth-variant projected``): the paper's mean alignment biases the pose under forward
    motion and cost the full objective its depth accuracy;
 4. evaluates both: depth on the test drive's Eigen-format split (dense ground truth, caps 80 m /
@@ -452,8 +454,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--light-blobs", type=float, default=0.0, help="moving light / shadow")
     p.add_argument("--cars", default="default", choices=("default", "none", "many"),
                    help="moving cars")
-    p.add_argument("--alpha", type=float, default=0.15,
-                   help="weight of the L1 photometric term (1 - alpha weighs SSIM)")
+    p.add_argument("--alpha", type=float, default=0.85,
+                   help="weight of the L1 photometric term, 1 - alpha weighs SSIM (the paper: "
+                        "0.15; SSIM's optimum shortens the step to the frame ahead)")
     p.add_argument("--depth-variant", default="projected", choices=("mean_aligned", "projected"),
                    help="depth comparison of the consistency terms: the exact one (projected "
                    "depth z_s) or the paper's mean alignment, which biases the pose")
@@ -509,7 +512,7 @@ def _write_report(args: argparse.Namespace, out: Path, results: dict[str, dict],
                f"frames; {args.size[0]}x{args.size[1]} (depth encoder /{args.depth_downsample}), "
                f"ResNet-{args.resnet}, batch {args.batch_size}, {args.steps} steps per run, "
                f"{args.num_scales} scales, flip {args.flip}, depth terms {args.depth_variant}, "
-               + (f"L1 weight {args.alpha:g}, " if args.alpha != 0.15 else "") +
+               f"L1 weight {args.alpha:g}, "
                f"seed {args.seed}")
     timing = (f"demo wall time {wall:.0f} s (training {t_train:.0f} s), CPU time {cpu:.0f} s, "
               f"{os.cpu_count()} cores")
