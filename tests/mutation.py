@@ -120,6 +120,14 @@ EQUIVALENT: dict[str, str] = {
     # its radicand 4 q_i^2 is >= 1 (to rounding): a floor of 1.0 instead of 0.0 never binds
     "geomloss/metrics/trajectory_io.py:162:67: 0.0 -> 1.0": "the chosen radicand 4 z^2 is >= 1",
     "geomloss/metrics/trajectory_io.py:153:42: 0.0 -> 1.0": "the chosen radicand 4 w^2 is >= 1",
+    "geomloss/metrics/trajectory_io.py:156:67: 0.0 -> 1.0": "the chosen radicand 4 x^2 is >= 1",
+    "geomloss/metrics/trajectory_io.py:159:67: 0.0 -> 1.0": "the chosen radicand 4 y^2 is >= 1",
+    # read_tum: _numbers has checked that the line holds exactly 8 numbers
+    "geomloss/metrics/trajectory_io.py:199:27: 8 -> 9": "v has 8 entries: v[4:9] is v[4:8]",
+    # write_tum: _matrix_to_quat reads R[i, j] with i, j <= 2 only, and poses are (N, 4, 4)
+    # or (N, 3, 4)
+    "geomloss/metrics/trajectory_io.py:236:35: 3 -> 4": "rows 0-2 only are read: T[:4, :3]",
+    "geomloss/metrics/trajectory_io.py:236:39: 3 -> 4": "columns 0-2 only are read: T[:3, :4]",
     # pinhole.project: flat is (B, 3, HW), so the slice 2:4 ends at the same row as 2:3
     "geomloss/pinhole.py:160:18: 3 -> 4": "flat has 3 rows: [:, 2:4] is [:, 2:3]",
     # pinhole.scale_intrinsics: rows is a 1-d tensor of 3, whose dim 1 is its dim -1

@@ -55,10 +55,24 @@ def test_tum_quaternion_convention() -> None:
     s = np.sqrt(0.5)
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "t.txt"
-        path.write_text(f"# comment\n\n1.0 0 0 0 0 0 {s} {s}\n2.0 0 0 0 0 0 0 2.0\n")
+        path.write_text(f"# comment\n\n1.0 0 0 0 0 0 {s} {s}\n2.0 0 0 0 0 0 0 2.0\n"
+                        f"3.0 0 0 0 0 0 {2 * s} {2 * s}\n")
         t, T = io.read_tum(path)
         np.testing.assert_allclose(T[0, :3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-15)
-        np.testing.assert_allclose(T[1], np.eye(4))  # a non-unit quaternion is normalised
+        # A non-unit quaternion is normalised (the second has a vector part: kills q * n).
+        np.testing.assert_allclose(T[1], np.eye(4))
+        np.testing.assert_allclose(T[2], T[0], atol=1e-15)
+        # The documented floor: a norm below 1e-6 is refused, 1e-6 itself is not.
+        for norm, ok in ((1e-6, True), (1.005e-6, True), (0.99e-6, False)):
+            path.write_text(f"0.0 0 0 0 0 0 0 {norm!r}\n")
+            if ok:
+                np.testing.assert_allclose(io.read_tum(path)[1][0], np.eye(4))
+            else:
+                with pytest.raises(io.TrajectoryFormatError, match=":1: quaternion"):
+                    io.read_tum(path)
+        # 180° about x has w = 0: the writer keeps the positive x (no sign flip at w = 0).
+        io.write_tum(path, [0.0], np.diag([1.0, -1.0, -1.0, 1.0])[None])
+        assert path.read_text().split() == ["0.0"] * 4 + ["1.0", "0.0", "0.0", "0.0"]
         # A rotation near 180° keeps its precision through the writer (Shepperd's method).
         R = ref.so3_exp_ref(np.array([0.0, np.pi - 1e-9, 0.0]))
         P = np.eye(4)
@@ -87,7 +101,9 @@ def test_tum_writer_picks_a_safe_branch_for_every_rotation() -> None:
         path = Path(d) / "t.txt"
         io.write_tum(path, np.arange(len(qs), dtype=np.float64), poses)
         back = io.read_tum(path)[1]
+        qw = np.loadtxt(path)[:, 7]
     np.testing.assert_allclose(back, poses, atol=1e-13)
+    assert (qw >= 0).all() and (qw < 1).any()  # the documented w >= 0, whatever the branch
 
 
 def test_kitti_reader_accepts_real_world_formatting() -> None:
@@ -152,7 +168,7 @@ def test_writers_bad_input() -> None:
             for write in (io.write_kitti, lambda p, x: io.write_tum(p, [0.0, 1.0], x)):
                 with pytest.raises(ValueError, match=r"^poses: expected shape \(N, 4, 4\) or"):
                     write(path, np.zeros((2, rows, 4)))
-        with pytest.raises(ValueError, match="timestamps"):
+        with pytest.raises(ValueError, match=r"^timestamps: expected shape \(1,\) as poses"):
             io.write_tum(path, [0.0, 1.0], np.eye(4)[None])
         # (N, 3, 4) KITTI rows are accepted by both writers.
         io.write_tum(path, [0.0], np.eye(4)[None, :3])
