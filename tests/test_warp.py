@@ -633,6 +633,53 @@ def test_valid_border_is_the_image_edge_plus_exactly_the_slack(axis):
         assert int(valid.sum()) == H * W - (((H, W)[axis]) if outside else 0), (axis, delta)
 
 
+def test_valid_border_includes_a_point_exactly_at_the_slack():
+    # The in-bounds test is |grid| <= 1 + scale * 1e-3, inclusive: a point exactly at -1e-3 px
+    # is valid, one a hair beyond is not. (Exact in float64: K = I, depth 1, W - 1 = 4, so
+    # scale = 0.5 and the first column's pixel is t_x itself.)
+    dtype = torch.float64
+    K = torch.eye(3, dtype=dtype)
+    source = torch.rand(1, 1, 3, 5, generator=torch.Generator().manual_seed(21), dtype=dtype)
+    depth = torch.ones(1, 1, 3, 5, dtype=dtype)
+    bound = 0.5 * 1e-3 + 1.0
+    for tx, first_column_valid in ((-(bound - 1.0) * 2, True), (-(bound - 1.0) * 2.000001, False)):
+        T = torch.eye(4, dtype=dtype).unsqueeze(0)
+        T[0, 0, 3] = tx
+        out = inverse_warp(source, depth, T, K)
+        if first_column_valid:  # the grid coordinate is the bound itself, to the last bit
+            assert float(-1.0 + out.pixels[0, 0, 0, 0] * 0.5) == -bound
+        assert bool(out.valid[0, 0, :, 0].all()) is first_column_valid
+        assert bool(out.valid[0, 0, :, 1:].all())
+
+
+def test_z_exactly_eps_at_the_principal_point_is_behind_the_camera():
+    # z_s == eps is not "in front" even where the projection would land inside the image: the
+    # principal point projects to itself at any depth.
+    dtype = torch.float64
+    K = torch.tensor([[10.0, 0.0, 2.0], [0.0, 10.0, 1.0], [0.0, 0.0, 1.0]], dtype=dtype)
+    source = torch.rand(1, 1, 3, 5, generator=torch.Generator().manual_seed(22), dtype=dtype)
+    depth = torch.full((1, 1, 3, 5), 2.0, dtype=dtype)
+    depth[0, 0, 1, 2] = 0.25
+    T = torch.eye(4, dtype=dtype).unsqueeze(0)
+    out = inverse_warp(source, depth, T, K, eps=0.25)
+    assert not out.valid[0, 0, 1, 2] and (out.pixels[0, :, 1, 2] == BEHIND_CAMERA).all()
+    assert int(out.valid.sum()) == 14
+    out = inverse_warp(source, depth, T, K, eps=0.2499)
+    assert out.valid[0, 0, 1, 2] and out.pixels[0, :, 1, 2].tolist() == [2.0, 1.0]
+
+
+def test_overflowing_pixels_are_clamped_to_exactly_1e8():
+    # The documented clamp (float64, where 1e8 + 1 is representable): a point 1e12 m sideways.
+    dtype = torch.float64
+    K = torch.tensor([[10.0, 0.0, 2.0], [0.0, 10.0, 1.0], [0.0, 0.0, 1.0]], dtype=dtype)
+    source = torch.rand(1, 1, 3, 5, generator=torch.Generator().manual_seed(23), dtype=dtype)
+    T = torch.eye(4, dtype=dtype).unsqueeze(0)
+    T[0, 0, 3], T[0, 1, 3] = 1e12, -1e12
+    out = inverse_warp(source, torch.ones(1, 1, 3, 5, dtype=dtype), T, K)
+    assert (out.pixels[0, 0] == 1e8).all() and (out.pixels[0, 1] == -1e8).all()
+    assert not out.valid.any()
+
+
 # --------------------------------------------------------------------------------------------
 # The hand-written backward against autograd's generic one
 # --------------------------------------------------------------------------------------------
