@@ -135,6 +135,12 @@ EQUIVALENT: dict[str, str] = {
     # warp._sum_to only gets (B, 3, 3) gradients (g_KRt @ T[:, :3]^T and KRt[..., :3]^T @ g_M):
     # shape[1] is 3, never 1, so the mutant only also sums a B = 1 gradient over dim 0, a copy
     "geomloss/warp.py:225:73: 0 -> 1": "grad.shape[1] is 3; (1, 3, 3) summed on dim 0 is itself",
+    # warp._sum_to: autograd itself sums a Function's (B, 3, 3) gradient to its (1, 3, 3) input
+    # (validate_outputs' sum_to), so skipping or misplacing this explicit sum changes nothing
+    "geomloss/warp.py:225:50: 0 -> 1": "autograd sums a (B, 3, 3) gradient to (1, 3, 3) itself",
+    "geomloss/warp.py:225:56: 1 -> 0": "autograd sums a (B, 3, 3) gradient to (1, 3, 3) itself",
+    "geomloss/warp.py:225:76: != -> ==": "autograd sums a (B, 3, 3) gradient to (1, 3, 3) itself",
+    "geomloss/warp.py:225:79: 1 -> 0": "summing a (1, 3, 3) gradient over dim 0 is itself",
 }
 
 

@@ -204,7 +204,10 @@ def run_train(out: Path, seeds: Sequence[int], configs: Sequence[str], steps: in
                     "--seed", str(seed), "--config", *configs,
                     *(["--exposure", str(k["exposure"])] if k["exposure"] is not None else []),
                     "--exposure-gradient", str(k["exposure_gradient"]),
-                    "--light-blobs", str(k["light_blobs"]), "--cars", k["cars"], "--no-plots"]
+                    "--light-blobs", str(k["light_blobs"]), "--cars", k["cars"], "--no-plots",
+                    # the paper's photometric weights (the claim under test is the paper's), as
+                    # in the committed runs; the demo itself now weighs L1 0.85
+                    "--alpha", "0.15"]
             if steps:
                 argv += ["--steps", str(steps)]
             r = demo.main(argv)
