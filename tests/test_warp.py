@@ -680,6 +680,25 @@ def test_overflowing_pixels_are_clamped_to_exactly_1e8():
     assert not out.valid.any()
 
 
+def test_an_infinite_pixel_gradient_keeps_its_sign():
+    # x_s = x_t + fx t_x / d, so dx_s/dd = -fx t_x / d^2 = +1.25 here: an upstream gradient of
+    # -1 gives -1.25, and one of -inf gives -inf (the backward's NaN cleanup must keep the
+    # infinities as they are, not flip them).
+    dtype = torch.float64
+    K = torch.tensor([[10.0, 0.0, 2.0], [0.0, 10.0, 1.0], [0.0, 0.0, 1.0]], dtype=dtype)
+    source = torch.rand(1, 1, 3, 5, generator=torch.Generator().manual_seed(24), dtype=dtype)
+    T = torch.eye(4, dtype=dtype).unsqueeze(0)
+    T[0, 0, 3] = -0.5
+    for upstream, expected in ((-1.0, -1.25), (-float("inf"), -float("inf"))):
+        depth = torch.full((1, 1, 3, 5), 2.0, dtype=dtype, requires_grad=True)
+        out = inverse_warp(source, depth, T, K)
+        g = torch.zeros_like(out.pixels)
+        g[0, 0, 1, 1] = upstream
+        torch.autograd.backward(out.pixels, g)
+        assert depth.grad[0, 0, 1, 1].item() == expected
+        assert (depth.grad[0, 0].flatten()[torch.arange(15) != 6] == 0).all()
+
+
 # --------------------------------------------------------------------------------------------
 # The hand-written backward against autograd's generic one
 # --------------------------------------------------------------------------------------------
