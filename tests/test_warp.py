@@ -341,6 +341,33 @@ def test_bad_inputs_name_the_argument():
         sample(src, torch.ones(2, 2, 4, 5, dtype=torch.float64))
     with pytest.raises(ValueError, match="padding"):
         sample(src, torch.ones(2, 2, 4, 5), padding="mirror")
+    # eps must be a number and not a bool; one row or one column is too small to sample
+    for bad_eps in (True, "1e-3", None):
+        with pytest.raises(TypeError, match="^eps: expected a number"):
+            inverse_warp(src, d, T, K, eps=bad_eps)
+    for H, W in ((1, 5), (4, 1)):
+        with pytest.raises(ValueError, match=r"^tensor: expected H_s, W_s >= 2"):
+            sample(torch.ones(2, 3, H, W), torch.ones(2, 2, 4, 5))
+        with pytest.raises(ValueError, match=r"^source: expected H_s, W_s >= 2"):
+            inverse_warp(torch.ones(2, 3, H, W), d, T, K)
+
+
+@pytest.mark.parametrize("warp", ["inverse_warp", "warp_image_and_depth"])
+def test_default_eps_is_1e_3(warp):
+    # A point 1.005 mm in front of the source camera (at the principal point, which projects
+    # to itself) is in front under the default eps = 1e-3, and one 0.995 mm in front is not.
+    dtype = torch.float64
+    K = torch.tensor([[10.0, 0.0, 2.0], [0.0, 10.0, 1.0], [0.0, 0.0, 1.0]], dtype=dtype)
+    source = torch.rand(1, 1, 3, 5, generator=torch.Generator().manual_seed(25), dtype=dtype)
+    T = torch.eye(4, dtype=dtype).unsqueeze(0)
+    for z, valid in ((1.005e-3, True), (0.995e-3, False)):
+        depth = torch.full((1, 1, 3, 5), 2.0, dtype=dtype)
+        depth[0, 0, 1, 2] = z
+        if warp == "inverse_warp":
+            out = inverse_warp(source, depth, T, K)
+        else:
+            out = warp_image_and_depth(source, depth, depth, T, K)
+        assert bool(out.valid[0, 0, 1, 2]) is valid
 
 
 def test_torch_compile_fullgraph_matches_eager():
