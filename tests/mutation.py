@@ -142,6 +142,8 @@ EQUIVALENT: dict[str, str] = {
     "geomloss/warp.py:225:76: != -> ==": "autograd sums a (B, 3, 3) gradient to (1, 3, 3) itself",
     "geomloss/warp.py:225:79: 1 -> 0": "summing a (1, 3, 3) gradient over dim 0 is itself",
     "geomloss/warp.py:225:79: 1 -> 2": "autograd sums a (B, 3, 3) gradient to (1, 3, 3) itself",
+    # photometric.ssim: x is checked to be (B, C, H, W)
+    "geomloss/photometric.py:74:19: - -> ": "shape[2:] of the 4-d x is shape[-2:]",
     # warp.sample: tensor is checked to be (B, C, H, W)
     "geomloss/warp.py:457:28: - -> ": "shape[2:] of the 4-d tensor is shape[-2:]",
 }
