@@ -108,6 +108,12 @@ def test_photometric_error_accepts_both_ends_of_alpha(padding, alpha):
         np.testing.assert_allclose(got.numpy(), l1.numpy(), atol=1e-12, rtol=0)
 
 
+def test_photometric_error_default_alpha_is_the_papers():
+    t, s = _images(7, (2, 3, 5, 6)), _images(8, (2, 3, 5, 6))
+    assert torch.equal(photometric_error(t, s), photometric_error(t, s, alpha=0.15))
+    assert not torch.equal(photometric_error(t, s), photometric_error(t, s, alpha=0.1515))
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("reduction", ["mean", "none"])
 @given(shape=shapes, seed=st.integers(0, 2**16))
@@ -325,6 +331,12 @@ def test_bad_inputs():
         photometric_error(torch.rand(1, 1, 2, 5), torch.rand(1, 1, 2, 5), padding="valid")
     with pytest.raises(ValueError, match="alpha"):
         photometric_error(x, x, alpha=1.5)
+    # just above 1 is refused too; a bool or a string is not a weight
+    with pytest.raises(ValueError, match=r"^alpha: expected a value in \[0, 1\], got 1.005"):
+        photometric_error(x, x, alpha=1.005)
+    for bad in (True, "0.5"):
+        with pytest.raises(TypeError, match="^alpha: expected a number"):
+            photometric_error(x, x, alpha=bad)
     with pytest.raises(ValueError, match="mask"):
         masked_mean(x, torch.ones(1, 1, 5, 4, dtype=torch.bool))
     with pytest.raises(ValueError, match="mask"):
