@@ -145,6 +145,7 @@ EQUIVALENT: dict[str, str] = {
     # photometric.ssim: x is checked to be (B, C, H, W)
     "geomloss/photometric.py:74:19: - -> ": "shape[2:] of the 4-d x is shape[-2:]",
     "geomloss/photometric.py:181:24: - -> ": "shape[2:] of the 4-d target is shape[-2:]",
+    "geomloss/photometric.py:232:22: - -> ": "shape[2:] of the 4-d disp is shape[-2:]",
     # photometric._photometric_maps: SSIM >= -1 (Cauchy-Schwarz on both factors), so
     # (1 - SSIM) / 2 <= 1 but for rounding: an upper clamp of 2 instead of 1 never binds
     "geomloss/photometric.py:128:77: 1 -> 2": "(1 - SSIM) / 2 <= 1: the upper clamp never binds",

@@ -108,6 +108,17 @@ def test_photometric_error_accepts_both_ends_of_alpha(padding, alpha):
         np.testing.assert_allclose(got.numpy(), l1.numpy(), atol=1e-12, rtol=0)
 
 
+@pytest.mark.parametrize("size", [(2, 5), (5, 2), (2, 2)])
+def test_smoothness_accepts_two_rows_or_columns(size):
+    # H, W >= 2 is the documented limit (one difference per axis), not 3.
+    g = torch.Generator().manual_seed(9)
+    disp = torch.rand(1, 1, *size, generator=g, dtype=torch.float64) + 0.1
+    image = torch.rand(1, 3, *size, generator=g, dtype=torch.float64)
+    got = smoothness_loss(disp, image)
+    np.testing.assert_allclose(got.item(), smoothness_ref(disp.numpy(), image.numpy()),
+                               rtol=1e-12)
+
+
 def test_photometric_error_default_alpha_is_the_papers():
     t, s = _images(7, (2, 3, 5, 6)), _images(8, (2, 3, 5, 6))
     assert torch.equal(photometric_error(t, s), photometric_error(t, s, alpha=0.15))
