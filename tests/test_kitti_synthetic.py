@@ -537,6 +537,49 @@ def test_passes(tiny, tmp_path: Path) -> None:
         assert (loc[np.abs(loc[:, 1]) < 1.0, 0] > 9.0).all()
 
 
+def test_streets(tiny, tmp_path: Path) -> None:
+    one = tiny()
+    two = generate(tmp_path / "two", streets=2, **TINY)
+    other = "2011_09_26/2011_09_26_drive_0003_sync"
+    assert two.train_drives == (two.train_drive, other)
+    assert two.frames[other] == TINY["frames"]
+    record = json.loads((two.root / "synthetic.json").read_text())
+    assert record["streets"] == 2 and record["passes"] == 1
+    assert "streets" not in json.loads((one.root / "synthetic.json").read_text())
+    for drive in (one.train_drive, one.test_drive):
+        assert _files(one.root, drive) == _files(two.root, drive)
+    lines = two.train_split.read_text().splitlines()
+    firsts = [ln.split()[1] for ln in lines if ln.startswith(two.train_drive + " ")]
+    seconds = [ln.split()[1] for ln in lines if ln.startswith(other + " ")]
+    assert firsts == seconds and len(firsts) + len(seconds) == len(lines)
+    assert other not in two.test_split.read_text()
+    # Another street: its own turns (the heading's change over the drive) and its own pictures.
+    a, b = _traj(two, two.train_drive), _traj(two, other)
+    assert not np.allclose(a["T_w_imu"][:, :3, :3], b["T_w_imu"][:, :3, :3], atol=1e-3)
+    img = "image_02/data/0000000000.png"
+    assert (two.raw_root / two.train_drive / img).read_bytes() != \
+        (two.raw_root / other / img).read_bytes()
+    # Two streets of two passes: the first street's second pass, then the second street's two.
+    both = generate(tmp_path / "both", streets=2, passes=2, **TINY)
+    names = [d.rsplit("_", 2)[1] for d in both.train_drives]
+    assert names == ["0001", "0003", "0004", "0005"]
+    assert _files(both.root, both.train_drives[1]) == _files(
+        generate(tmp_path / "pass", passes=2, **TINY).root, both.train_drives[1])
+    c, d = _traj(both, both.train_drives[2]), _traj(both, both.train_drives[3])
+    pc, pd = c["T_w_imu"][:, :3, 3], d["T_w_imu"][:, :3, 3]
+    assert np.linalg.norm(pc[:, :2] - pd[:, :2], axis=1).max() < 3.0   # the same street again
+
+
+def test_streets_bad_values(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    for bad in (0, -1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="streets"):
+            generate(tmp_path / "bad", streets=bad, **TINY)
+    assert not (tmp_path / "bad").exists()
+    with pytest.raises(SystemExit):
+        main(["--out", str(tmp_path / "bad"), "--streets", "0"])
+    assert "--streets: expected an integer >= 1, got 0" in capsys.readouterr().err
+
+
 def test_passes_bad_values(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     for bad in (0, -1, 1.5, True, "2"):
         with pytest.raises(ValueError, match="passes"):

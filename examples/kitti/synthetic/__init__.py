@@ -27,7 +27,8 @@ Layout written under ``out`` (``<date>`` defaults to ``2011_09_26``, ``<drv>`` i
 ``<date>_drive_0001_sync`` for the training drive and ``<date>_drive_0002_sync`` for the
 test drive; with ``passes=N`` / ``--passes N`` the training street is driven N times, the
 extra passes ``_drive_0003_sync``, ``_drive_0004_sync``, ... with their own speed, lane offset
-and traffic, all in the training split)::
+and traffic, all in the training split; ``streets=N`` / ``--streets N`` adds training streets of
+their own, numbered after the first street's drives)::
 
     raw/<date>/calib_cam_to_cam.txt       S/K/D/R/T/S_rect/R_rect/P_rect_0{0..3}
     raw/<date>/calib_velo_to_cam.txt      R, T (velodyne -> unrectified cam 0), delta_f, delta_c

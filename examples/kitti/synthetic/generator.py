@@ -652,7 +652,7 @@ def generate(out_dir: str | os.PathLike, frames: int = 200, seed: int = 0,
              date: str = DATE, workers: int | None = None, lidar_azimuths: int | None = None,
              progress: bool = False,
              inconsistency: Inconsistency | None = None,
-             overwrite: bool = False, passes: int = 1) -> SyntheticKitti:
+             overwrite: bool = False, passes: int = 1, streets: int = 1) -> SyntheticKitti:
     """Write a synthetic KITTI-format data set under ``out_dir`` (layout: module docstring).
 
     Args:
@@ -683,6 +683,12 @@ def generate(out_dir: str | os.PathLike, frames: int = 200, seed: int = 0,
             x U(0.85, 1.15)), lane offset (U(-0.5, 0.5) m), sway, exposure and moving traffic.
             A street seen with several motions cannot tell a pose network its motion (one pass:
             every place comes with exactly one). 1 (the default) gives the standard data.
+        streets: training streets, each driven ``passes`` times with ``frames`` frames a drive:
+            the second street's drives come after the first's (``_0003_sync`` with one pass),
+            each street with its own road, turns, buildings, parked cars and sun. A pose network
+            that has seen one street can learn its places instead of its motion cues; more
+            streets make that harder. 1 (the default) gives the standard data; the record in
+            ``synthetic.json`` names ``streets`` only when it is not 1.
 
     Returns:
         A :class:`SyntheticKitti` with the paths and frame counts.
@@ -705,7 +711,8 @@ def generate(out_dir: str | os.PathLike, frames: int = 200, seed: int = 0,
     cv2.setNumThreads(1)
     try:
         return _generate(out_dir, frames, seed, size, test_frames, date, workers,
-                         lidar_azimuths, progress, inconsistency, t_start, overwrite, passes)
+                         lidar_azimuths, progress, inconsistency, t_start, overwrite, passes,
+                         streets)
     finally:
         cv2.setNumThreads(cv_threads)
 
@@ -713,12 +720,16 @@ def generate(out_dir: str | os.PathLike, frames: int = 200, seed: int = 0,
 def _generate(out_dir: str | os.PathLike, frames: int, seed: int, size: tuple[int, int],
               test_frames: int | None, date: str, workers: int | None,
               lidar_azimuths: int | None, progress: bool, inc: Inconsistency,
-              t_start: float, overwrite: bool = False, passes: int = 1) -> SyntheticKitti:
+              t_start: float, overwrite: bool = False, passes: int = 1,
+              streets: int = 1) -> SyntheticKitti:
     if frames < 3:
         raise ValueError(f"frames must be >= 3 (3-frame snippets), got {frames}")
     if isinstance(passes, bool) or not isinstance(passes, numbers.Integral) or passes < 1:
         raise ValueError(f"passes must be an integer >= 1, got {passes!r}")
     passes = int(passes)
+    if isinstance(streets, bool) or not isinstance(streets, numbers.Integral) or streets < 1:
+        raise ValueError(f"streets must be an integer >= 1, got {streets!r}")
+    streets = int(streets)
     test_frames = max(5, frames // 4) if test_frames is None else test_frames
     if test_frames < 3:
         raise ValueError(f"test_frames must be >= 3, got {test_frames}")
@@ -728,9 +739,12 @@ def _generate(out_dir: str | os.PathLike, frames: int, seed: int, size: tuple[in
     root = Path(out_dir)
     if lidar_azimuths is None:
         lidar_azimuths = max(256, round(2083 * min(1.0, W / FULL_SIZE[1])))
-    _claim(root, {"frames": frames, "test_frames": test_frames, "seed": seed, "size": [H, W],
-                  "date": date, "lidar_azimuths": lidar_azimuths,
-                  "inconsistency": asdict(inc), "passes": passes}, overwrite)
+    record = {"frames": frames, "test_frames": test_frames, "seed": seed, "size": [H, W],
+              "date": date, "lidar_azimuths": lidar_azimuths,
+              "inconsistency": asdict(inc), "passes": passes}
+    if streets != 1:   # one street: the record of the standard data, as before streets existed
+        record["streets"] = streets
+    _claim(root, record, overwrite)
     raw_root = root / "raw"
     date_dir = raw_root / date
     date_dir.mkdir(parents=True, exist_ok=True)
@@ -738,8 +752,18 @@ def _generate(out_dir: str | os.PathLike, frames: int, seed: int, size: tuple[in
     _write_calib(cal, date_dir)
     drives = [_make_drive(seed, TRAIN_DRIVE, frames, date, (H, W), inc),
               _make_drive(seed, TEST_DRIVE, test_frames, date, (H, W), inc)]
-    drives += [_make_drive(seed, TEST_DRIVE + k, frames, date, (H, W), inc, street=drives[0])
-               for k in range(1, passes)]
+    # Numbers after the test drive: the first street's further passes, then each new street's
+    # first drive and its passes, so one street numbers its drives as it always did.
+    number = TEST_DRIVE + 1
+    for k in range(streets):
+        first = drives[0]
+        if k > 0:
+            first = _make_drive(seed, number, frames, date, (H, W), inc)
+            drives.append(first)
+            number += 1
+        for _ in range(1, passes):
+            drives.append(_make_drive(seed, number, frames, date, (H, W), inc, street=first))
+            number += 1
     (root / "inconsistency.json").write_text(json.dumps(asdict(inc), indent=2) + "\n")
     data = SyntheticKitti(
         root=root, raw_root=raw_root, date=date, calib_dir=date_dir,
@@ -837,6 +861,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--passes", type=int, default=1,
                     help="drives through the training street, each of --frames frames with "
                          "its own speed, lane offset and traffic (default 1)")
+    ap.add_argument("--streets", type=int, default=1,
+                    help="training streets, each driven --passes times (default 1); the extra "
+                         "streets' drives are numbered after the first's")
     g = ap.add_argument_group("photometric inconsistency (see Inconsistency)")
     g.add_argument("--exposure", type=float, default=None, metavar="E",
                    help="per-frame gains i.i.d. within [1/(1+E), 1+E] (0: constant 1) instead "
@@ -864,10 +891,12 @@ def _main(argv: list[str]) -> None:
         ap.error(f"--{name.replace('_', '-')}:{rest}")
     if args.passes < 1:
         ap.error(f"--passes: expected an integer >= 1, got {args.passes}")
+    if args.streets < 1:
+        ap.error(f"--streets: expected an integer >= 1, got {args.streets}")
     d = generate(args.out, frames=args.frames, seed=args.seed, size=tuple(args.size),
                  test_frames=args.test_frames, date=args.date, workers=args.workers,
                  progress=not args.no_progress, inconsistency=inc, overwrite=args.overwrite,
-                 passes=args.passes)
+                 passes=args.passes, streets=args.streets)
     total = sum(d.frames.values())
     print(f"wrote {total} frames ({', '.join(f'{k}: {v}' for k, v in d.frames.items())}) at "
           f"{d.size[0]}x{d.size[1]} to {d.root} in {d.seconds:.1f} s")
