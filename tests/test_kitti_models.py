@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -9,11 +10,13 @@ pytest.importorskip("torchvision")
 
 from examples.kitti.models import (  # noqa: E402
     SFMLEARNER_POSE_CHANNELS,
+    CostPoseNet,
     DepthNet,
     PoseNet,
     build_model,
     cached_imagenet_weights,
     disp_to_depth,
+    local_costs,
 )
 
 
@@ -153,6 +156,105 @@ def test_pose_net_bad_inputs() -> None:
         PoseNet().pose_vectors(torch.rand(2, 9, 32, 104))
     with pytest.raises(ValueError, match="channels"):
         PoseNet((16, 32))
+
+
+def _costs_reference(t: np.ndarray, s: np.ndarray, r: int, win: int, eps: float) -> np.ndarray:
+    """local_costs by loops over pixels, shifts and window entries (one image, (H, W))."""
+    H, W = t.shape
+    h = win // 2
+
+    def standardise(x: np.ndarray) -> np.ndarray:
+        z = np.zeros_like(x)
+        for y in range(H):
+            for xx in range(W):
+                patch = [x[j, i] for j in range(y - h, y + h + 1) for i in range(xx - h, xx + h + 1)
+                         if 0 <= j < H and 0 <= i < W]
+                m = sum(patch) / len(patch)
+                v = sum(p * p for p in patch) / len(patch) - m * m
+                z[y, xx] = (x[y, xx] - m) / np.sqrt(max(v, 0.0) + eps)
+        return z
+
+    zt, zs = standardise(t), standardise(s)
+    k = 2 * r + 1
+    out = np.zeros((k * k, H, W))
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            c = (dy + r) * k + (dx + r)
+            prod = np.zeros((H, W))
+            for y in range(H):
+                for xx in range(W):
+                    ys, xs = y + dy, xx + dx
+                    prod[y, xx] = zt[y, xx] * zs[ys, xs] if 0 <= ys < H and 0 <= xs < W else 0.0
+            for y in range(H):
+                for xx in range(W):
+                    vals = [prod[j, i] for j in range(y - h, y + h + 1)
+                            for i in range(xx - h, xx + h + 1) if 0 <= j < H and 0 <= i < W]
+                    out[c, y, xx] = sum(vals) / len(vals)
+    return out
+
+
+@pytest.mark.parametrize(("r", "win"), [(1, 3), (2, 3), (1, 1), (2, 5)])
+def test_local_costs_match_the_loops(r: int, win: int) -> None:
+    g = torch.Generator().manual_seed(r * 10 + win)
+    t, s = torch.rand(2, 1, 7, 9, generator=g, dtype=torch.float64)
+    got = local_costs(t[None], s[None], r, win, eps=1e-3)[0].numpy()
+    np.testing.assert_allclose(got, _costs_reference(t[0].numpy(), s[0].numpy(), r, win, 1e-3),
+                               rtol=1e-10, atol=1e-12)
+
+
+def test_local_costs_find_the_shift_and_ignore_exposure() -> None:
+    g = torch.Generator().manual_seed(0)
+    big = torch.rand(1, 1, 20, 24, generator=g)
+    t = big[..., 4:16, 4:20]
+    s = big[..., 5:17, 2:18]            # t(y, x) = big(y + 4, x + 4), s(y, x) = big(y + 5, x + 2)
+    c = local_costs(t, s, radius=3)
+    inner = c[..., 3:-3, 3:-3]
+    # So s(y - 1, x + 2) = t(y, x): shift (dy, dx) = (-1, 2) wins (a 3x3 window of noise can
+    # match elsewhere by chance at a pixel or two).
+    assert (inner.argmax(1) == (-1 + 3) * 7 + (2 + 3)).float().mean() > 0.95
+    # A gain and an offset (an exposure change) leave the costs as they were, up to eps.
+    exact = local_costs(t.double(), s.double(), radius=3, eps=1e-12)
+    lit = local_costs(t.double(), 1.7 * s.double() + 0.1, radius=3, eps=1e-12)
+    torch.testing.assert_close(lit, exact, rtol=1e-8, atol=1e-8)
+
+
+def test_local_costs_bad_inputs() -> None:
+    x = torch.rand(1, 1, 8, 8)
+    with pytest.raises(ValueError, match="target, source"):
+        local_costs(x, torch.rand(1, 1, 8, 9), 2)
+    with pytest.raises(ValueError, match="target, source"):
+        local_costs(torch.rand(1, 3, 8, 8), torch.rand(1, 3, 8, 8), 2)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="radius"):
+            local_costs(x, x, bad)
+    for bad in (0, 2, 3.0):
+        with pytest.raises(ValueError, match="window"):
+            local_costs(x, x, 1, bad)
+
+
+def test_cost_pose_net_reads_motion_and_ignores_exposure() -> None:
+    torch.manual_seed(0)
+    net = CostPoseNet(scale=0.1)
+    g = torch.Generator().manual_seed(1)
+    frame = torch.rand(2, 1, 3, 64, 96, generator=g).expand(2, 3, 3, 64, 96)
+    T_12, T_32 = net(frame)
+    assert T_12.shape == T_32.shape == (2, 4, 4)
+    # Motion changes the prediction; an exposure change of the sources hardly does (only
+    # through the standardisation's eps).
+    moving = torch.stack([frame[:, 1].roll(4, -1), frame[:, 1], frame[:, 1].roll(-4, -1)], 1)
+    T_m, _ = net(moving)
+    lit = frame.clone()
+    lit[:, [0, 2]] = 0.8 * lit[:, [0, 2]] + 0.1
+    with torch.no_grad():
+        # (Pooled noise has a low contrast, where eps = 1e-4 weighs most: 4 % of its variance.)
+        assert (net(lit)[0] - T_12).abs().max() < 0.2 * (T_m - T_12).abs().max()
+    T_m[:, :3, 3].sum().backward()
+    assert net.convs[0].weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="images"):
+        net.pose_vectors(torch.rand(2, 9, 32, 104))
+    assert isinstance(build_model(18, pose_net="costs").pose, CostPoseNet)
+    with pytest.raises(ValueError, match="pose_net"):
+        build_model(18, pose_net="flow")
 
 
 def test_sfm_model_layout() -> None:

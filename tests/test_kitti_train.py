@@ -159,6 +159,57 @@ def test_resume_equals_uninterrupted(tiny, tmp_path) -> None:
     assert not any(p.name.startswith("checkpoint.pt.tmp") for p in part.iterdir())
 
 
+def test_ema_averages_the_weights_and_resumes_exactly(tiny, tmp_path) -> None:
+    common = ("--config", "baseline", "--steps", "5", "--no-tensorboard", "--ema", "0.9")
+    full = tmp_path / "full"
+    train_mod.train(train_mod.parse_args(_args(tiny["dump"], full, *common)))
+    # The same run stopped after every step: its live weights w_1..w_5, and a resumed average.
+    part, live = tmp_path / "part", [_initial_state("baseline")]
+    for stop in range(1, 6):
+        resume = ("--resume",) if stop > 1 else ()
+        train_mod.train(train_mod.parse_args(
+            _args(tiny["dump"], part, *common, "--stop-at", str(stop), *resume)))
+        live.append(torch.load(part / "checkpoint.pt", weights_only=True)["model"])
+    a = torch.load(full / "checkpoint.pt", weights_only=True)
+    b = torch.load(part / "checkpoint.pt", weights_only=True)
+    assert set(a["ema"]) == set(a["model"])
+    assert all(torch.equal(a["ema"][k], b["ema"][k]) for k in a["ema"])
+    assert all(torch.equal(a["model"][k], live[5][k]) for k in a["model"])
+    # e_0 = w_0, e_n = d_n e_(n-1) + (1 - d_n) w_n with the warm-up d_n = min(0.9, n / (n + 9)).
+    for k in ("pose.pose_pred.weight", "depth.encoder.bn1.running_mean"):
+        e = live[0][k].double()
+        for n in range(1, 6):
+            d = min(0.9, n / (n + 9))
+            e = d * e + (1 - d) * live[n][k].double()
+        assert torch.allclose(a["ema"][k].double(), e, rtol=1e-5, atol=1e-7), k
+        assert not torch.allclose(a["ema"][k], live[5][k])
+    # Integer buffers are copied, not averaged.
+    n = "depth.encoder.bn1.num_batches_tracked"
+    assert torch.equal(a["ema"][n], a["model"][n]) and int(a["model"][n]) == 5
+    # The evaluation apps load the averaged weights; training resumes from the live ones.
+    from examples.kitti.checkpoint import load_checkpoint
+
+    model, _ = load_checkpoint(full / "checkpoint.pt")
+    k = "pose.pose_pred.weight"
+    assert torch.equal(model.state_dict()[k], a["ema"][k])
+
+
+def test_ema_bad_decay_and_missing_average(tiny, tmp_path) -> None:
+    for bad in ("1", "1.5"):
+        with pytest.raises(UserError, match="--ema"):
+            train_mod.train(train_mod.parse_args(
+                _args(tiny["dump"], tmp_path / f"bad{bad}", "--steps", "1", "--ema", bad)))
+    out = tmp_path / "plain"
+    train_mod.train(train_mod.parse_args(_args(tiny["dump"], out, "--config", "baseline",
+                                               "--steps", "1", "--no-tensorboard")))
+    assert "ema" not in torch.load(out / "checkpoint.pt", weights_only=True)
+    # --ema is a setting: a run without it does not resume with it.
+    with pytest.raises(UserError, match="settings differ.*--ema"):
+        train_mod.train(train_mod.parse_args(_args(tiny["dump"], out, "--config", "baseline",
+                                                   "--steps", "2", "--no-tensorboard",
+                                                   "--resume", "--ema", "0.9")))
+
+
 def _poisoned(steps: set[int], kind: str):
     calls = {"n": 0}
     real = train_mod.forward_losses

@@ -98,12 +98,13 @@ def load(path: str | os.PathLike, device: str | torch.device = "cpu") -> dict[st
 
 
 def model_from_checkpoint(ckpt: dict[str, Any], path: str | os.PathLike = "checkpoint") -> SfMModel:
-    """The model a checkpoint describes (its ``args``), with the checkpoint's weights."""
+    """The model a checkpoint describes (its ``args``), with the checkpoint's weights: the
+    averaged ones (``--ema``) where the checkpoint holds them."""
     try:
         model = model_from_settings(ckpt["args"], ckpt["num_scales"])
     except (KeyError, TypeError, ValueError) as e:
         raise CheckpointError(f"{path}: settings do not describe a model ({e!r})") from e
-    load_weights(model, ckpt["model"], path)
+    load_weights(model, ckpt["ema"] if "ema" in ckpt else ckpt["model"], path)
     return model
 
 

@@ -8,6 +8,10 @@
   a 1x1 convolution to 6 numbers per source frame, a global average and a 0.01 output scale.
   It returns ``T_12`` and ``T_32`` (target frame 2 into frames 1 and 3, the paper's
   ``T_{2->1}`` and ``T_{2->3}``) through :func:`geomloss.se3.pose_vec_to_matrix`.
+* :class:`CostPoseNet` -- a pose network that sees matching costs instead of pictures: the
+  local normalised cross-correlation (:func:`local_costs`) of the target frame with each source
+  frame over a window of shifts, plus the pixel coordinates, into a small CNN. The pictures
+  reach it only through how well they match under each shift, not their colours or layout.
 * :class:`SfMModel` -- both networks in one module (one ``DistributedDataParallel`` wrapper),
   mapping a snippet batch ``(B, 3, 3, H, W)`` to per-scale depths ``(B, 3, 1, h, w)`` and poses.
 
@@ -30,6 +34,8 @@ from geomloss.se3 import pose_vec_to_matrix
 __all__ = [
     "DepthNet",
     "PoseNet",
+    "CostPoseNet",
+    "local_costs",
     "SfMModel",
     "build_model",
     "model_from_settings",
@@ -231,6 +237,19 @@ class DepthNet(nn.Module):
         return [disp_to_depth(d, self.min_depth, self.max_depth) for d in self.forward_disp(images)]
 
 
+def _xavier_zero(module: nn.Module) -> None:
+    """Xavier-uniform weights and zero biases for every convolution of ``module``."""
+    for m in module.modules():
+        if isinstance(m, nn.Conv2d):
+            nn.init.xavier_uniform_(m.weight)
+            nn.init.zeros_(m.bias)
+
+
+def _check_snippet(images: torch.Tensor) -> None:
+    if images.ndim != 5 or images.shape[1:3] != (3, 3):
+        raise ValueError(f"images: expected shape (B, 3, 3, H, W), got {tuple(images.shape)}")
+
+
 class PoseNet(nn.Module):
     """The paper's pose CNN: 3 stacked frames -> ``T_12, T_32`` (target frame 2 = the middle).
 
@@ -269,19 +288,122 @@ class PoseNet(nn.Module):
         # is the biases' constant: at 32x104 the spread of the initial pose over inputs is 1e-2
         # of its size (0.6 with this), and the trained network stays nearly blind to its input
         # (the demo's predicted yaw correlates 0.51 with the truth, 0.69 with this).
-        for m in self.modules():
-            if isinstance(m, nn.Conv2d):
-                nn.init.xavier_uniform_(m.weight)
-                nn.init.zeros_(m.bias)
+        _xavier_zero(self)
 
     def pose_vectors(self, images: torch.Tensor) -> torch.Tensor:
         """``(B, 2, 6)`` pose vectors ``[tx, ty, tz, r1, r2, r3]`` for sources 1 and 3."""
-        if images.ndim != 5 or images.shape[1:3] != (3, 3):
-            raise ValueError(
-                f"images: expected shape (B, 3, 3, H, W), got {tuple(images.shape)}"
-            )
+        _check_snippet(images)
         x = (images.flatten(1, 2) - 0.45) / 0.225
         out = self.pose_pred(self.convs(x)).mean(dim=(2, 3))
+        return self.scale * out.view(-1, 2, 6)
+
+    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        T = pose_vec_to_matrix(self.pose_vectors(images), rotation=self.rotation)
+        return T[:, 0], T[:, 1]
+
+
+def _standardise(x: torch.Tensor, window: int, eps: float) -> torch.Tensor:
+    """``(x - mean) / std`` over each pixel's ``window x window`` neighbourhood."""
+    pad = window // 2
+    mean = F.avg_pool2d(x, window, 1, pad, count_include_pad=False)
+    var = F.avg_pool2d(x * x, window, 1, pad, count_include_pad=False) - mean * mean
+    # eps: an untextured patch (std below ~0.01 of the [0, 1] range) gives small costs, not noise
+    # magnified to unit variance.
+    return (x - mean) / torch.sqrt(var.clamp(min=0.0) + eps)
+
+
+def local_costs(
+    target: torch.Tensor, source: torch.Tensor, radius: int, window: int = 3, eps: float = 1e-4
+) -> torch.Tensor:
+    """Matching costs of every target pixel against the source shifted by up to ``radius``.
+
+    Both images are standardised over ``window x window`` neighbourhoods (so a change of
+    exposure or contrast does not change the costs), then for each shift ``(dy, dx)`` with
+    ``|dx|, |dy| <= radius`` the product ``z_t(y, x) z_s(y + dy, x + dx)`` is averaged over the
+    same window: about 1 where the shifted source matches, about 0 where it does not. Shifts
+    that leave the source read zeros.
+
+    Args:
+        target: ``(B, 1, H, W)`` grey image.
+        source: ``(B, 1, H, W)`` grey image.
+        radius: largest shift in pixels (``r``); ``(2r + 1)^2`` costs per pixel.
+        window: neighbourhood size (odd).
+        eps: variance added before the standardisation's square root.
+
+    Returns:
+        ``(B, (2r + 1)^2, H, W)``; channel ``(dy + r) (2r + 1) + (dx + r)`` holds shift
+        ``(dy, dx)``.
+
+    Example:
+        >>> x = torch.rand(1, 1, 8, 8)
+        >>> c = local_costs(x, x, radius=1)
+        >>> c.shape, bool((c.argmax(1) == 4).float().mean() > 0.5)
+        (torch.Size([1, 9, 8, 8]), True)
+    """
+    if target.ndim != 4 or target.shape[1] != 1 or source.shape != target.shape:
+        raise ValueError(f"target, source: expected two (B, 1, H, W) tensors, got "
+                         f"{tuple(target.shape)} and {tuple(source.shape)}")
+    if isinstance(radius, bool) or not isinstance(radius, int) or radius < 0:
+        raise ValueError(f"radius: expected an int >= 0, got {radius!r}")
+    if isinstance(window, bool) or not isinstance(window, int) or window < 1 or window % 2 == 0:
+        raise ValueError(f"window: expected an odd int >= 1, got {window!r}")
+    B, _, H, W = target.shape
+    zt, zs = _standardise(target, window, eps), _standardise(source, window, eps)
+    k = 2 * radius + 1
+    shifted = F.unfold(F.pad(zs, (radius, radius, radius, radius)), k).view(B, k * k, H, W)
+    return F.avg_pool2d(shifted * zt, window, 1, window // 2, count_include_pad=False)
+
+
+class CostPoseNet(nn.Module):
+    """Pose from matching costs: snippets ``(B, 3, 3, H, W)`` -> ``T_12, T_32``.
+
+    The frames are turned grey and average-pooled by ``2^level``; :func:`local_costs` of the
+    target (frame 2) against frames 1 and 3 over shifts up to ``radius`` (at that level), with
+    the normalised pixel coordinates (the motion's meaning depends on where in the image it is
+    seen), go through a 1x1 convolution and 4 stride-2 convolutions to 6 numbers per source
+    frame, averaged over the image and scaled by ``scale`` as in :class:`PoseNet`.
+
+    The paper's :class:`PoseNet` sees the frames themselves, and on a short drive it learns to
+    recognise the places (a static snippet of a known place gets that place's motion); this one
+    sees only how well the frames match under each shift (the texture's local autocorrelation
+    leaks through, its colours and layout do not), and the costs do not change with the
+    exposure.
+
+    Example:
+        >>> T_12, T_32 = CostPoseNet()(torch.rand(2, 3, 3, 64, 96))
+        >>> tuple(T_12.shape), tuple(T_32.shape)
+        ((2, 4, 4), (2, 4, 4))
+    """
+
+    def __init__(self, radius: int = 4, level: int = 2, width: int = 64,
+                 rotation: str = "axis_angle", scale: float = 0.01) -> None:
+        super().__init__()
+        self.radius, self.level = radius, level
+        n = (2 * radius + 1) ** 2
+        chans = (width, 2 * width, 4 * width, 4 * width, 4 * width)
+        layers: list[nn.Module] = [nn.Conv2d(2 * n + 2, chans[0], 1), nn.ReLU(inplace=True)]
+        for cin, cout in zip(chans[:-1], chans[1:], strict=True):
+            layers += [nn.Conv2d(cin, cout, 3, stride=2, padding=1), nn.ReLU(inplace=True)]
+        self.convs = nn.Sequential(*layers)
+        self.pose_pred = nn.Conv2d(chans[-1], 12, 1)
+        self.rotation, self.scale = rotation, scale
+        _xavier_zero(self)   # as PoseNet
+
+    def pose_vectors(self, images: torch.Tensor) -> torch.Tensor:
+        """``(B, 2, 6)`` pose vectors ``[tx, ty, tz, r1, r2, r3]`` for sources 1 and 3."""
+        _check_snippet(images)
+        B = images.shape[0]
+        grey = images.mean(dim=2).flatten(0, 1)[:, None]
+        if self.level:
+            grey = F.avg_pool2d(grey, 2 ** self.level)
+        grey = grey.unflatten(0, (B, 3))
+        c12 = local_costs(grey[:, 1], grey[:, 0], self.radius)
+        c32 = local_costs(grey[:, 1], grey[:, 2], self.radius)
+        h, w = c12.shape[-2:]
+        ys = torch.linspace(-0.5, 0.5, h, device=images.device, dtype=images.dtype)
+        xs = torch.linspace(-0.5, 0.5, w, device=images.device, dtype=images.dtype)
+        coords = torch.stack(torch.meshgrid(ys, xs, indexing="ij")).expand(B, 2, h, w)
+        out = self.pose_pred(self.convs(torch.cat([c12, c32, coords], 1))).mean(dim=(2, 3))
         return self.scale * out.view(-1, 2, 6)
 
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -297,7 +419,7 @@ class SfMModel(nn.Module):
     snippet_losses` takes), ``T_12`` and ``T_32`` are ``(B, 4, 4)``.
     """
 
-    def __init__(self, depth: DepthNet, pose: PoseNet) -> None:
+    def __init__(self, depth: DepthNet, pose: PoseNet | CostPoseNet) -> None:
         super().__init__()
         self.depth, self.pose = depth, pose
 
@@ -321,15 +443,24 @@ def build_model(
     depth_output: str = "sigmoid",
     pose_scale: float = 0.01,
     depth_downsample: int = 1,
+    pose_net: str = "frames",
 ) -> SfMModel:
-    """The :class:`SfMModel` of a training run's settings (what checkpoints store)."""
+    """The :class:`SfMModel` of a training run's settings (what checkpoints store).
+
+    ``pose_net`` is ``"frames"`` (the paper's :class:`PoseNet`, ``pose_channels`` wide) or
+    ``"costs"`` (:class:`CostPoseNet`, which ignores ``pose_channels``).
+    """
     channels = {"paper": PAPER_POSE_CHANNELS, "sfmlearner": SFMLEARNER_POSE_CHANNELS}
     if pose_channels not in channels:
         raise ValueError(f"pose_channels: expected 'paper' or 'sfmlearner', got {pose_channels!r}")
+    if pose_net not in ("frames", "costs"):
+        raise ValueError(f"pose_net: expected 'frames' or 'costs', got {pose_net!r}")
+    pose = (PoseNet(channels[pose_channels], rotation, pose_scale) if pose_net == "frames"
+            else CostPoseNet(rotation=rotation, scale=pose_scale))
     return SfMModel(
         DepthNet(num_layers, pretrained, num_scales, min_depth, max_depth, depth_output,
                  depth_downsample),
-        PoseNet(channels[pose_channels], rotation, pose_scale),
+        pose,
     )
 
 
@@ -340,7 +471,8 @@ def model_from_settings(
     ``args``): the trainer and the checkpoint reader build the same model from one mapping.
 
     The flags added after the first checkpoints (``depth_output``, ``pose_scale``,
-    ``depth_downsample``) take their defaults when absent; a missing older one is a ``KeyError``.
+    ``depth_downsample``, ``pose_net``) take their defaults when absent; a missing older one is
+    a ``KeyError``.
     """
     return build_model(
         settings["resnet"],
@@ -353,4 +485,5 @@ def model_from_settings(
         settings.get("depth_output", "sigmoid"),
         settings.get("pose_scale", 0.01),
         settings.get("depth_downsample", 1),
+        settings.get("pose_net", "frames"),
     )

@@ -99,10 +99,11 @@ class NonFiniteError(RuntimeError):
 #: ``--max-nonfinite``) does not change what is computed.
 SETTINGS = (
     "data", "config", "pretrain_steps", "refine_steps", "batch_size", "lr", "lr_decay_at",
-    "lr_decay", "beta1", "beta2", "resnet", "pretrained", "pose_channels", "rotation",
+    "lr_decay", "beta1", "beta2", "resnet", "pretrained", "pose_channels", "pose_net",
+    "rotation",
     "min_depth", "max_depth", "depth_output", "depth_downsample", "pose_scale", "num_scales",
     "alpha", "beta", "depth_variant", "seed",
-    "clip_grad", "no_augment", "flip",
+    "clip_grad", "no_augment", "flip", "ema",
 )
 
 
@@ -158,6 +159,13 @@ def _schedule_flags(g: argparse._ArgumentGroup) -> None:
     g.add_argument("--lr-decay", type=float, default=0.1, help="factor of the step decay")
     g.add_argument("--beta1", type=float, default=0.9)
     g.add_argument("--beta2", type=float, default=0.999)
+    g.add_argument(
+        "--ema",
+        type=float,
+        default=0.0,
+        help="decay per step of an exponential moving average of the weights, kept beside them "
+        "in the checkpoint and used by the evaluation apps (0: off, the paper; e.g. 0.99)",
+    )
 
 
 def _model_flags(g: argparse._ArgumentGroup) -> None:
@@ -168,6 +176,9 @@ def _model_flags(g: argparse._ArgumentGroup) -> None:
         help="ImageNet encoder weights from the local torch hub cache (never downloaded)",
     )
     g.add_argument("--pose-channels", default="paper", choices=("paper", "sfmlearner"))
+    g.add_argument("--pose-net", default="frames", choices=("frames", "costs"),
+                   help="the pose network's input: the stacked frames (the paper's PoseNet) or "
+                   "their local matching costs (CostPoseNet)")
     g.add_argument("--rotation", default="axis_angle", choices=("axis_angle", "euler"))
     g.add_argument("--min-depth", type=float, default=0.1)
     g.add_argument("--max-depth", type=float, default=100.0)
@@ -558,6 +569,13 @@ class Trainer:
         # The forward pass in train mode updates BatchNorm's running statistics before the loss is
         # known: a skipped step puts them back (a few thousand numbers, copied on the device).
         self.buffers = [b for b in self.model.buffers() if b.numel()]
+        # The averaged weights (every state entry: BatchNorm's statistics follow the weights they
+        # normalise); evaluation uses them, training goes on from the live ones.
+        self.ema: dict[str, torch.Tensor] | None = None
+        if a.ema > 0:
+            if not a.ema < 1:
+                raise UserError(f"--ema: expected a decay in [0, 1), got {a.ema}")
+            self.ema = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
 
     def build_loader(self) -> None:
         """The resumable sampler and the loader of this rank's shard."""
@@ -587,6 +605,11 @@ class Trainer:
     def restore(self, ckpt: dict[str, Any]) -> None:
         """Continue from a checkpoint: weights, optimiser, counters and this rank's RNG states."""
         checkpoint.load_weights(self.model, ckpt["model"], self.ckpt_path)
+        if self.ema is not None:
+            if not isinstance(ckpt.get("ema"), dict) or set(ckpt["ema"]) != set(self.ema):
+                raise checkpoint.CheckpointError(
+                    f"{self.ckpt_path}: no averaged weights for --ema {self.args.ema}")
+            self.ema = {k: v.to(self.device) for k, v in ckpt["ema"].items()}
         self.optimizer.load_state_dict(ckpt["optimizer"])
         self.step_count, self.skipped = ckpt["step"], ckpt["skipped"]
         self.in_a_row = ckpt["in_a_row"]
@@ -659,6 +682,7 @@ class Trainer:
         if finite:
             self.optimizer.step()
             self.in_a_row = 0
+            self._average(step)
         else:
             self.optimizer.zero_grad(set_to_none=True)
             with torch.no_grad():
@@ -670,6 +694,20 @@ class Trainer:
         self.steps_this_run += 1
         self.last = dict(zip(names + ["grad_norm"], values_list, strict=True))
         return stage, finite
+
+    @torch.no_grad()
+    def _average(self, step: int) -> None:
+        """Move the averaged weights towards the live ones (after a kept step ``step``)."""
+        if self.ema is None:
+            return
+        # The warm-up (TensorFlow's ExponentialMovingAverage with num_updates) keeps the average
+        # from remembering the random initial weights for 1 / (1 - decay) steps.
+        decay = min(self.args.ema, (1 + step) / (10 + step))
+        for k, v in self.model.state_dict().items():
+            if v.is_floating_point():
+                self.ema[k].lerp_(v, 1.0 - decay)
+            else:
+                self.ema[k].copy_(v)
 
     # ---------------------------------------------------------------------------- log, save
 
@@ -744,6 +782,7 @@ class Trainer:
             {
                 "step": self.step_count,
                 "model": self.model.state_dict(),
+                **({"ema": self.ema} if self.ema is not None else {}),
                 "optimizer": self.optimizer.state_dict(),
                 "rng": rng,
                 "skipped": self.skipped,
