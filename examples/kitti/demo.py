@@ -83,21 +83,23 @@ def _data(args: argparse.Namespace, t0: float) -> dict[str, Path]:
     knobs = Inconsistency(exposure=args.exposure, exposure_gradient=args.exposure_gradient,
                           light_blobs=args.light_blobs, cars=args.cars)
     if not all(p.exists() for p in paths.values()):
-        _log(f"generating synthetic KITTI ({args.passes} x {args.frames} + {args.test_frames} "
-             f"frames, {args.gen_size[0]}x{args.gen_size[1]}, {knobs}) in {root}", t0)
+        _log(f"generating synthetic KITTI ({args.streets * args.passes} x {args.frames} + "
+             f"{args.test_frames} frames, {args.gen_size[0]}x{args.gen_size[1]}, {knobs}) in "
+             f"{root}", t0)
         generate(root, frames=args.frames, test_frames=args.test_frames, seed=args.seed,
                  size=tuple(args.gen_size), workers=args.jobs, lidar_azimuths=512,
-                 inconsistency=knobs, passes=args.passes)
+                 inconsistency=knobs, passes=args.passes, streets=args.streets)
     else:
         written = root / "inconsistency.json"
         if written.exists() and Inconsistency(**json.loads(written.read_text())) != knobs:
             raise SystemExit(f"demo: {root} holds data generated with other settings "
                              f"({written.read_text().strip()}); delete it or choose another --out")
         record = root / "synthetic.json"
-        passes = json.loads(record.read_text()).get("passes", 1) if record.exists() else 1
-        if passes != args.passes:
-            raise SystemExit(f"demo: {root} holds data generated with --passes {passes}; "
-                             "delete it or choose another --out")
+        held = json.loads(record.read_text()) if record.exists() else {}
+        for key in ("passes", "streets"):
+            if held.get(key, 1) != getattr(args, key):
+                raise SystemExit(f"demo: {root} holds data generated with --{key} "
+                                 f"{held.get(key, 1)}; delete it or choose another --out")
         _log(f"reusing synthetic KITTI in {root}", t0)
     return paths
 
@@ -127,7 +129,7 @@ def _train(args: argparse.Namespace, dump: Path, t0: float) -> dict[str, Path]:
     if reused:
         _log(f"reusing the finished runs {', '.join(reused)} (delete them to retrain)", t0)
     args.reused_runs = reused
-    threads = max(1, (os.cpu_count() or 2) // max(1, min(args.jobs, len(runs))))
+    threads = max(1, _cores() // max(1, min(args.jobs, len(runs))))
     env = {**os.environ, "OMP_NUM_THREADS": str(threads)}
     procs: dict[str, tuple[subprocess.Popen, Any]] = {}
     pending = list(runs)
@@ -146,8 +148,10 @@ def _train(args: argparse.Namespace, dump: Path, t0: float) -> dict[str, Path]:
                    "--lr", str(args.lr),
                    "--num-scales", str(args.num_scales), "--depth-output", args.depth_output,
                    "--pose-scale", str(args.pose_scale), "--pose-channels", args.pose_channels,
+                   "--pose-net", args.pose_net,
                    "--depth-downsample", str(args.depth_downsample), "--flip", args.flip,
-                   "--depth-variant", args.depth_variant, "--alpha", str(args.alpha)]
+                   "--depth-variant", args.depth_variant, "--alpha", str(args.alpha),
+                   "--ema", str(args.ema)]
             if args.lr_decay_at is not None:
                 cmd += ["--lr-decay-at", str(args.lr_decay_at)]
             log = open(runs[c] / "train.log", "w")  # noqa: SIM115 (closed when it ends)
@@ -170,6 +174,13 @@ def _train(args: argparse.Namespace, dump: Path, t0: float) -> dict[str, Path]:
             _log("  " + ", ".join(done), t0)
         time.sleep(1.0)
     return runs
+
+
+def _cores() -> int:
+    """The cores this process may run on (``taskset`` and container limits included)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 2
 
 
 def _history(run: Path) -> list[dict]:
@@ -422,6 +433,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--passes", type=int, default=1,
                    help="drives through the training street (--frames each), each with its own "
                         "speed, lane offset and traffic")
+    p.add_argument("--streets", type=int, default=1,
+                   help="training streets, each driven --passes times")
     p.add_argument("--gen-size", type=int, nargs=2, default=(96, 320), metavar=("H", "W"),
                    help="rendered image size")
     p.add_argument("--size", type=int, nargs=2, default=(64, 208), metavar=("H", "W"),
@@ -462,6 +475,10 @@ def _parser() -> argparse.ArgumentParser:
                    "depth z_s) or the paper's mean alignment, which biases the pose")
     p.add_argument("--flip", default="none", choices=("image-centre", "principal-point", "none"),
                    help="horizontal flip augmentation of the training snippets (train --flip)")
+    p.add_argument("--ema", type=float, default=0.0,
+                   help="evaluate an exponential moving average of the weights (decay per step)")
+    p.add_argument("--pose-net", default="frames", choices=("frames", "costs"),
+                   help="pose network input: the frames (the paper's) or their matching costs")
     p.add_argument("--no-plots", action="store_true", help="table only")
     p.add_argument("--docs-img", default=None, help="also copy the plots into this folder")
     return p
@@ -506,7 +523,8 @@ def _write_report(args: argparse.Namespace, out: Path, results: dict[str, dict],
     ``cpu``, in seconds.
     """
     wall, t_train, cpu = times["wall"], times["train"], times["cpu"]
-    passes = f"{args.passes} x " if args.passes > 1 else ""
+    drives = args.streets * args.passes
+    passes = f"{drives} x " if drives > 1 else ""
     setting = (f"synthetic KITTI: {passes}{args.frames} training frames, test drive "
                f"{args.test_frames} "
                f"frames; {args.size[0]}x{args.size[1]} (depth encoder /{args.depth_downsample}), "
@@ -515,7 +533,7 @@ def _write_report(args: argparse.Namespace, out: Path, results: dict[str, dict],
                f"L1 weight {args.alpha:g}, "
                f"seed {args.seed}")
     timing = (f"demo wall time {wall:.0f} s (training {t_train:.0f} s), CPU time {cpu:.0f} s, "
-              f"{os.cpu_count()} cores")
+              f"{_cores()} cores")
     if args.reused_runs:
         timing += f" (this run reused the finished runs: {', '.join(args.reused_runs)})"
     print()
