@@ -12,6 +12,7 @@ from examples.kitti.models import (  # noqa: E402
     SFMLEARNER_POSE_CHANNELS,
     CostPoseNet,
     DepthNet,
+    PairPoseNet,
     PoseNet,
     build_model,
     cached_imagenet_weights,
@@ -255,6 +256,33 @@ def test_cost_pose_net_reads_motion_and_ignores_exposure() -> None:
     assert isinstance(build_model(18, pose_net="costs").pose, CostPoseNet)
     with pytest.raises(ValueError, match="pose_net"):
         build_model(18, pose_net="flow")
+
+
+@pytest.mark.parametrize("kind", ["pairs", "cost-pairs"])
+def test_pair_pose_nets_read_each_pair_alike(kind: str) -> None:
+    torch.manual_seed(0)
+    net = build_model(18, pose_channels="sfmlearner", pose_net=kind).pose
+    x = torch.rand(3, 3, 3, 32, 104)
+    T_12, T_32 = net(x)
+    assert T_12.shape == T_32.shape == (3, 4, 4)
+    # The pair (2, 3) is read by the same function as (1, 2): moved to the front of another
+    # snippet it gives the same motion, T_23, and T_32 is its rigid inverse.
+    shifted = torch.stack([x[:, 1], x[:, 2], x[:, 0]], 1)
+    T_23, _ = net(shifted)
+    eye = torch.eye(4).expand(3, 4, 4)
+    torch.testing.assert_close(T_32 @ T_23, eye, atol=1e-5, rtol=0)
+    # A snippet standing still at a constant frame gives the same step both ways.
+    still = x[:, :1].expand(3, 3, 3, 32, 104)
+    A, B = net(still)
+    torch.testing.assert_close(A @ B, eye, atol=1e-5, rtol=0)
+    assert (T_12 - eye).abs().max() < 0.05   # the 0.01 output scale starts near the identity
+    T_32[:, :3, 3].sum().backward()
+    assert net.convs[0].weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="images"):
+        net.pose_vectors(torch.rand(2, 9, 32, 104))
+    assert isinstance(net, PairPoseNet if kind == "pairs" else CostPoseNet)
+    with pytest.raises(ValueError, match="channels"):
+        PairPoseNet((16, 32))
 
 
 def test_sfm_model_layout() -> None:

@@ -50,6 +50,7 @@ import numpy as np
 from examples.kitti import evaluate_depth as ed
 from examples.kitti import evaluate_pose as ep
 from examples.kitti.cli import add_deprecated, make_parser
+from examples.kitti.models import POSE_NETS
 from examples.kitti.plots import (
     depth_colorbar,
     depth_range,
@@ -477,8 +478,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="horizontal flip augmentation of the training snippets (train --flip)")
     p.add_argument("--ema", type=float, default=0.0,
                    help="evaluate an exponential moving average of the weights (decay per step)")
-    p.add_argument("--pose-net", default="frames", choices=("frames", "costs"),
-                   help="pose network input: the frames (the paper's) or their matching costs")
+    p.add_argument("--pose-net", default="frames", choices=POSE_NETS,
+                   help="pose network input: the three frames (the paper's), consecutive pairs "
+                   "in time order, or matching costs")
     p.add_argument("--no-plots", action="store_true", help="table only")
     p.add_argument("--docs-img", default=None, help="also copy the plots into this folder")
     return p

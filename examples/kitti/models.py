@@ -8,6 +8,8 @@
   a 1x1 convolution to 6 numbers per source frame, a global average and a 0.01 output scale.
   It returns ``T_12`` and ``T_32`` (target frame 2 into frames 1 and 3, the paper's
   ``T_{2->1}`` and ``T_{2->3}``) through :func:`geomloss.se3.pose_vec_to_matrix`.
+* :class:`PairPoseNet` -- the same layers on two frames at a time, in time order (monodepth2's
+  pose network): ``T_12`` from frames (1, 2), ``T_32`` the inverse of ``T_23`` from (2, 3).
 * :class:`CostPoseNet` -- a pose network that sees matching costs instead of pictures: the
   local normalised cross-correlation (:func:`local_costs`) of the target frame with each source
   frame over a window of shifts, plus the pixel coordinates, into a small CNN. The pictures
@@ -29,7 +31,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from geomloss.se3 import pose_vec_to_matrix
+from geomloss.se3 import pose_vec_to_matrix, se3_inverse
 
 __all__ = [
     "DepthNet",
@@ -237,6 +239,10 @@ class DepthNet(nn.Module):
         return [disp_to_depth(d, self.min_depth, self.max_depth) for d in self.forward_disp(images)]
 
 
+#: The pose networks ``build_model`` knows (``train --pose-net``).
+POSE_NETS = ("frames", "pairs", "costs", "cost-pairs")
+
+
 def _xavier_zero(module: nn.Module) -> None:
     """Xavier-uniform weights and zero biases for every convolution of ``module``."""
     for m in module.modules():
@@ -248,6 +254,15 @@ def _xavier_zero(module: nn.Module) -> None:
 def _check_snippet(images: torch.Tensor) -> None:
     if images.ndim != 5 or images.shape[1:3] != (3, 3):
         raise ValueError(f"images: expected shape (B, 3, 3, H, W), got {tuple(images.shape)}")
+
+
+def _pose_convs(cin: int, channels: tuple[int, ...]) -> nn.Sequential:
+    """The pose CNN's 7 stride-2 convolutions (kernels 7, 5, then 3) with ReLUs."""
+    layers: list[nn.Module] = []
+    for k, c in zip((7, 5, 3, 3, 3, 3, 3), channels, strict=True):
+        layers += [nn.Conv2d(cin, c, k, stride=2, padding=k // 2), nn.ReLU(inplace=True)]
+        cin = c
+    return nn.Sequential(*layers)
 
 
 class PoseNet(nn.Module):
@@ -274,14 +289,8 @@ class PoseNet(nn.Module):
         super().__init__()
         if len(channels) != 7:
             raise ValueError(f"channels: expected 7 values, got {len(channels)}")
-        kernels = (7, 5, 3, 3, 3, 3, 3)
-        layers: list[nn.Module] = []
-        cin = 9
-        for k, c in zip(kernels, channels, strict=True):
-            layers += [nn.Conv2d(cin, c, k, stride=2, padding=k // 2), nn.ReLU(inplace=True)]
-            cin = c
-        self.convs = nn.Sequential(*layers)
-        self.pose_pred = nn.Conv2d(cin, 12, 1)
+        self.convs = _pose_convs(9, channels)
+        self.pose_pred = nn.Conv2d(channels[-1], 12, 1)
         self.rotation, self.scale = rotation, scale
         # SfMLearner's initialisation (Xavier weights, zero biases). PyTorch's default shrinks
         # the signal about 2.5x per layer and keeps random biases, so after 7 layers the output
@@ -300,6 +309,50 @@ class PoseNet(nn.Module):
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         T = pose_vec_to_matrix(self.pose_vectors(images), rotation=self.rotation)
         return T[:, 0], T[:, 1]
+
+
+class PairPoseNet(nn.Module):
+    """Pose from frame pairs in time order: snippets ``(B, 3, 3, H, W)`` -> ``T_12, T_32``.
+
+    One CNN (:class:`PoseNet`'s layers on 2 stacked frames) reads the pair (1, 2) as ``T_12``
+    and the pair (2, 3) as ``T_23``, and ``T_32`` is its inverse, as monodepth2's pose network
+    does. Both motions are thus the same function of two consecutive frames: whatever the loss
+    prefers for the frame ahead and the frame behind (at low resolution the photometric optimum
+    shortens the step to the frame ahead), the network cannot give the two steps different
+    lengths for the same image motion, so the ratio of the snippet's two steps, which the
+    snippet ATE measures, carries no such bias.
+
+    Example:
+        >>> T_12, T_32 = PairPoseNet()(torch.rand(2, 3, 3, 64, 96))
+        >>> tuple(T_12.shape), tuple(T_32.shape)
+        ((2, 4, 4), (2, 4, 4))
+    """
+
+    def __init__(
+        self,
+        channels: tuple[int, ...] = PAPER_POSE_CHANNELS,
+        rotation: str = "axis_angle",
+        scale: float = 0.01,
+    ) -> None:
+        super().__init__()
+        if len(channels) != 7:
+            raise ValueError(f"channels: expected 7 values, got {len(channels)}")
+        self.convs = _pose_convs(6, channels)
+        self.pose_pred = nn.Conv2d(channels[-1], 6, 1)
+        self.rotation, self.scale = rotation, scale
+        _xavier_zero(self)   # as PoseNet
+
+    def pose_vectors(self, images: torch.Tensor) -> torch.Tensor:
+        """``(B, 2, 6)`` pose vectors ``[tx, ty, tz, r1, r2, r3]`` of ``T_12`` and ``T_23``."""
+        _check_snippet(images)
+        x = (images - 0.45) / 0.225
+        pairs = torch.cat([x[:, 0:2].flatten(1, 2), x[:, 1:3].flatten(1, 2)])
+        out = self.pose_pred(self.convs(pairs)).mean(dim=(2, 3))
+        return self.scale * out.unflatten(0, (2, -1)).transpose(0, 1)
+
+    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        T = pose_vec_to_matrix(self.pose_vectors(images), rotation=self.rotation)
+        return T[:, 0], se3_inverse(T[:, 1])
 
 
 def _standardise(x: torch.Tensor, window: int, eps: float) -> torch.Tensor:
@@ -369,6 +422,10 @@ class CostPoseNet(nn.Module):
     leaks through, its colours and layout do not), and the costs do not change with the
     exposure.
 
+    With ``pairs`` the network reads the pairs (1, 2) and (2, 3) alike, each by the costs of
+    its later frame against its earlier one, as ``T_12`` and ``T_23``, and ``T_32`` is the
+    inverse of the latter (see :class:`PairPoseNet`).
+
     Example:
         >>> T_12, T_32 = CostPoseNet()(torch.rand(2, 3, 3, 64, 96))
         >>> tuple(T_12.shape), tuple(T_32.shape)
@@ -376,39 +433,47 @@ class CostPoseNet(nn.Module):
     """
 
     def __init__(self, radius: int = 4, level: int = 2, width: int = 64,
-                 rotation: str = "axis_angle", scale: float = 0.01) -> None:
+                 rotation: str = "axis_angle", scale: float = 0.01, pairs: bool = False) -> None:
         super().__init__()
-        self.radius, self.level = radius, level
-        n = (2 * radius + 1) ** 2
+        self.radius, self.level, self.pairs = radius, level, pairs
+        n = (2 * radius + 1) ** 2 * (1 if pairs else 2)
         chans = (width, 2 * width, 4 * width, 4 * width, 4 * width)
-        layers: list[nn.Module] = [nn.Conv2d(2 * n + 2, chans[0], 1), nn.ReLU(inplace=True)]
+        layers: list[nn.Module] = [nn.Conv2d(n + 2, chans[0], 1), nn.ReLU(inplace=True)]
         for cin, cout in zip(chans[:-1], chans[1:], strict=True):
             layers += [nn.Conv2d(cin, cout, 3, stride=2, padding=1), nn.ReLU(inplace=True)]
         self.convs = nn.Sequential(*layers)
-        self.pose_pred = nn.Conv2d(chans[-1], 12, 1)
+        self.pose_pred = nn.Conv2d(chans[-1], 6 if pairs else 12, 1)
         self.rotation, self.scale = rotation, scale
         _xavier_zero(self)   # as PoseNet
 
     def pose_vectors(self, images: torch.Tensor) -> torch.Tensor:
-        """``(B, 2, 6)`` pose vectors ``[tx, ty, tz, r1, r2, r3]`` for sources 1 and 3."""
+        """``(B, 2, 6)`` pose vectors ``[tx, ty, tz, r1, r2, r3]`` for sources 1 and 3 (with
+        ``pairs``: of ``T_12`` and ``T_23``)."""
         _check_snippet(images)
         B = images.shape[0]
         grey = images.mean(dim=2).flatten(0, 1)[:, None]
         if self.level:
             grey = F.avg_pool2d(grey, 2 ** self.level)
         grey = grey.unflatten(0, (B, 3))
-        c12 = local_costs(grey[:, 1], grey[:, 0], self.radius)
-        c32 = local_costs(grey[:, 1], grey[:, 2], self.radius)
-        h, w = c12.shape[-2:]
+        if self.pairs:
+            # Each pair in time order, the later frame as the reference: (1, 2) and (2, 3).
+            costs = torch.cat([local_costs(grey[:, 1], grey[:, 0], self.radius),
+                               local_costs(grey[:, 2], grey[:, 1], self.radius)])
+        else:
+            costs = torch.cat([local_costs(grey[:, 1], grey[:, 0], self.radius),
+                               local_costs(grey[:, 1], grey[:, 2], self.radius)], 1)
+        n, _, h, w = costs.shape
         ys = torch.linspace(-0.5, 0.5, h, device=images.device, dtype=images.dtype)
         xs = torch.linspace(-0.5, 0.5, w, device=images.device, dtype=images.dtype)
-        coords = torch.stack(torch.meshgrid(ys, xs, indexing="ij")).expand(B, 2, h, w)
-        out = self.pose_pred(self.convs(torch.cat([c12, c32, coords], 1))).mean(dim=(2, 3))
+        coords = torch.stack(torch.meshgrid(ys, xs, indexing="ij")).expand(n, 2, h, w)
+        out = self.pose_pred(self.convs(torch.cat([costs, coords], 1))).mean(dim=(2, 3))
+        if self.pairs:
+            return self.scale * out.unflatten(0, (2, -1)).transpose(0, 1)
         return self.scale * out.view(-1, 2, 6)
 
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         T = pose_vec_to_matrix(self.pose_vectors(images), rotation=self.rotation)
-        return T[:, 0], T[:, 1]
+        return T[:, 0], (se3_inverse(T[:, 1]) if self.pairs else T[:, 1])
 
 
 class SfMModel(nn.Module):
@@ -419,7 +484,7 @@ class SfMModel(nn.Module):
     snippet_losses` takes), ``T_12`` and ``T_32`` are ``(B, 4, 4)``.
     """
 
-    def __init__(self, depth: DepthNet, pose: PoseNet | CostPoseNet) -> None:
+    def __init__(self, depth: DepthNet, pose: PoseNet | PairPoseNet | CostPoseNet) -> None:
         super().__init__()
         self.depth, self.pose = depth, pose
 
@@ -447,16 +512,22 @@ def build_model(
 ) -> SfMModel:
     """The :class:`SfMModel` of a training run's settings (what checkpoints store).
 
-    ``pose_net`` is ``"frames"`` (the paper's :class:`PoseNet`, ``pose_channels`` wide) or
-    ``"costs"`` (:class:`CostPoseNet`, which ignores ``pose_channels``).
+    ``pose_net`` is ``"frames"`` (the paper's :class:`PoseNet`, ``pose_channels`` wide),
+    ``"pairs"`` (:class:`PairPoseNet`, as wide), ``"costs"`` (:class:`CostPoseNet`, which
+    ignores ``pose_channels``) or ``"cost-pairs"`` (:class:`CostPoseNet` on consecutive pairs).
     """
     channels = {"paper": PAPER_POSE_CHANNELS, "sfmlearner": SFMLEARNER_POSE_CHANNELS}
     if pose_channels not in channels:
         raise ValueError(f"pose_channels: expected 'paper' or 'sfmlearner', got {pose_channels!r}")
-    if pose_net not in ("frames", "costs"):
-        raise ValueError(f"pose_net: expected 'frames' or 'costs', got {pose_net!r}")
-    pose = (PoseNet(channels[pose_channels], rotation, pose_scale) if pose_net == "frames"
-            else CostPoseNet(rotation=rotation, scale=pose_scale))
+    if pose_net not in POSE_NETS:
+        raise ValueError(f"pose_net: expected one of {POSE_NETS}, got {pose_net!r}")
+    pose: PoseNet | PairPoseNet | CostPoseNet
+    if pose_net == "frames":
+        pose = PoseNet(channels[pose_channels], rotation, pose_scale)
+    elif pose_net == "pairs":
+        pose = PairPoseNet(channels[pose_channels], rotation, pose_scale)
+    else:
+        pose = CostPoseNet(rotation=rotation, scale=pose_scale, pairs=pose_net == "cost-pairs")
     return SfMModel(
         DepthNet(num_layers, pretrained, num_scales, min_depth, max_depth, depth_output,
                  depth_downsample),

@@ -73,7 +73,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 from examples.kitti import checkpoint
 from examples.kitti.dump import write_json
 from examples.kitti.errors import USER_ERRORS, UserError, report
-from examples.kitti.models import model_from_settings
+from examples.kitti.models import POSE_NETS, model_from_settings
 from geomloss.objective import ABLATIONS, ObjectiveConfig, snippet_losses
 
 __all__ = [
@@ -176,9 +176,10 @@ def _model_flags(g: argparse._ArgumentGroup) -> None:
         help="ImageNet encoder weights from the local torch hub cache (never downloaded)",
     )
     g.add_argument("--pose-channels", default="paper", choices=("paper", "sfmlearner"))
-    g.add_argument("--pose-net", default="frames", choices=("frames", "costs"),
-                   help="the pose network's input: the stacked frames (the paper's PoseNet) or "
-                   "their local matching costs (CostPoseNet)")
+    g.add_argument("--pose-net", default="frames", choices=POSE_NETS,
+                   help="the pose network's input: the stacked frames (the paper's PoseNet), "
+                   "consecutive pairs in time order (PairPoseNet), local matching costs "
+                   "(CostPoseNet) or the costs of consecutive pairs")
     g.add_argument("--rotation", default="axis_angle", choices=("axis_angle", "euler"))
     g.add_argument("--min-depth", type=float, default=0.1)
     g.add_argument("--max-depth", type=float, default=100.0)
