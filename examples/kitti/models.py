@@ -280,6 +280,9 @@ class PoseNet(nn.Module):
         ((2, 4, 4), (2, 4, 4))
     """
 
+    #: Frames stacked into one input and poses read from it.
+    _frames, _poses = 3, 2
+
     def __init__(
         self,
         channels: tuple[int, ...] = PAPER_POSE_CHANNELS,
@@ -289,8 +292,8 @@ class PoseNet(nn.Module):
         super().__init__()
         if len(channels) != 7:
             raise ValueError(f"channels: expected 7 values, got {len(channels)}")
-        self.convs = _pose_convs(9, channels)
-        self.pose_pred = nn.Conv2d(channels[-1], 12, 1)
+        self.convs = _pose_convs(3 * self._frames, channels)
+        self.pose_pred = nn.Conv2d(channels[-1], 6 * self._poses, 1)
         self.rotation, self.scale = rotation, scale
         # SfMLearner's initialisation (Xavier weights, zero biases). PyTorch's default shrinks
         # the signal about 2.5x per layer and keeps random biases, so after 7 layers the output
@@ -311,16 +314,16 @@ class PoseNet(nn.Module):
         return T[:, 0], T[:, 1]
 
 
-class PairPoseNet(nn.Module):
+class PairPoseNet(PoseNet):
     """Pose from frame pairs in time order: snippets ``(B, 3, 3, H, W)`` -> ``T_12, T_32``.
 
-    One CNN (:class:`PoseNet`'s layers on 2 stacked frames) reads the pair (1, 2) as ``T_12``
-    and the pair (2, 3) as ``T_23``, and ``T_32`` is its inverse, as monodepth2's pose network
-    does. Both motions are thus the same function of two consecutive frames: whatever the loss
-    prefers for the frame ahead and the frame behind (at low resolution the photometric optimum
-    shortens the step to the frame ahead), the network cannot give the two steps different
-    lengths for the same image motion, so the ratio of the snippet's two steps, which the
-    snippet ATE measures, carries no such bias.
+    One CNN (:class:`PoseNet`'s layers and arguments, on 2 stacked frames) reads the pair
+    (1, 2) as ``T_12`` and the pair (2, 3) as ``T_23``, and ``T_32`` is its inverse, as
+    monodepth2's pose network does. Both motions are thus the same function of two consecutive
+    frames: whatever the loss prefers for the frame ahead and the frame behind (at low
+    resolution the photometric optimum shortens the step to the frame ahead), the network
+    cannot give the two steps different lengths for the same image motion, so the ratio of the
+    snippet's two steps, which the snippet ATE measures, carries no such bias.
 
     Example:
         >>> T_12, T_32 = PairPoseNet()(torch.rand(2, 3, 3, 64, 96))
@@ -328,19 +331,7 @@ class PairPoseNet(nn.Module):
         ((2, 4, 4), (2, 4, 4))
     """
 
-    def __init__(
-        self,
-        channels: tuple[int, ...] = PAPER_POSE_CHANNELS,
-        rotation: str = "axis_angle",
-        scale: float = 0.01,
-    ) -> None:
-        super().__init__()
-        if len(channels) != 7:
-            raise ValueError(f"channels: expected 7 values, got {len(channels)}")
-        self.convs = _pose_convs(6, channels)
-        self.pose_pred = nn.Conv2d(channels[-1], 6, 1)
-        self.rotation, self.scale = rotation, scale
-        _xavier_zero(self)   # as PoseNet
+    _frames, _poses = 2, 1
 
     def pose_vectors(self, images: torch.Tensor) -> torch.Tensor:
         """``(B, 2, 6)`` pose vectors ``[tx, ty, tz, r1, r2, r3]`` of ``T_12`` and ``T_23``."""
@@ -484,7 +475,7 @@ class SfMModel(nn.Module):
     snippet_losses` takes), ``T_12`` and ``T_32`` are ``(B, 4, 4)``.
     """
 
-    def __init__(self, depth: DepthNet, pose: PoseNet | PairPoseNet | CostPoseNet) -> None:
+    def __init__(self, depth: DepthNet, pose: PoseNet | CostPoseNet) -> None:
         super().__init__()
         self.depth, self.pose = depth, pose
 
@@ -521,7 +512,7 @@ def build_model(
         raise ValueError(f"pose_channels: expected 'paper' or 'sfmlearner', got {pose_channels!r}")
     if pose_net not in POSE_NETS:
         raise ValueError(f"pose_net: expected one of {POSE_NETS}, got {pose_net!r}")
-    pose: PoseNet | PairPoseNet | CostPoseNet
+    pose: PoseNet | CostPoseNet
     if pose_net == "frames":
         pose = PoseNet(channels[pose_channels], rotation, pose_scale)
     elif pose_net == "pairs":
