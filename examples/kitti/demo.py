@@ -10,7 +10,9 @@
    ``examples.kitti.train`` processes side by side. The setting is smaller than the paper's so
    that it learns in minutes on two CPU cores: the loss and the pose network at 64x208, the
    ResNet-18 depth encoder at 32x104 (``--depth-downsample 2``) with a log-depth output, 4
-   scales, SfMLearner's pose widths with a 0.1 output scale, Adam 5e-4 (÷10 for the last
+   scales, a pose network that reads the frames' local matching costs instead of the frames
+   (``--pose-net costs``: the paper's network, trained on one street, learns its places rather
+   than the motion) with a 0.1 output scale, Adam 5e-4 (÷10 for the last
    quarter), 1000 steps of batch 2, colour jitter but no flips (``--flip``: a flipped video
    shows the mirrored camera rig, whose constant heading offset then averages out of what the
    pose network can learn), the L1 term weighted 0.85 against SSIM's 0.15 (``--alpha``; the
@@ -478,9 +480,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="horizontal flip augmentation of the training snippets (train --flip)")
     p.add_argument("--ema", type=float, default=0.0,
                    help="evaluate an exponential moving average of the weights (decay per step)")
-    p.add_argument("--pose-net", default="frames", choices=POSE_NETS,
-                   help="pose network input: the three frames (the paper's), consecutive pairs "
-                   "in time order, or matching costs")
+    p.add_argument("--pose-net", default="costs", choices=POSE_NETS,
+                   help="pose network input: local matching costs (default), the three frames "
+                   "(the paper's), consecutive pairs in time order, or their costs")
     p.add_argument("--no-plots", action="store_true", help="table only")
     p.add_argument("--docs-img", default=None, help="also copy the plots into this folder")
     return p
@@ -532,7 +534,7 @@ def _write_report(args: argparse.Namespace, out: Path, results: dict[str, dict],
                f"frames; {args.size[0]}x{args.size[1]} (depth encoder /{args.depth_downsample}), "
                f"ResNet-{args.resnet}, batch {args.batch_size}, {args.steps} steps per run, "
                f"{args.num_scales} scales, flip {args.flip}, depth terms {args.depth_variant}, "
-               f"L1 weight {args.alpha:g}, "
+               f"L1 weight {args.alpha:g}, pose net {args.pose_net}, "
                f"seed {args.seed}")
     timing = (f"demo wall time {wall:.0f} s (training {t_train:.0f} s), CPU time {cpu:.0f} s, "
               f"{_cores()} cores")

@@ -205,9 +205,10 @@ def run_train(out: Path, seeds: Sequence[int], configs: Sequence[str], steps: in
                     *(["--exposure", str(k["exposure"])] if k["exposure"] is not None else []),
                     "--exposure-gradient", str(k["exposure_gradient"]),
                     "--light-blobs", str(k["light_blobs"]), "--cars", k["cars"], "--no-plots",
-                    # the paper's photometric weights (the claim under test is the paper's), as
-                    # in the committed runs; the demo itself now weighs L1 0.85
-                    "--alpha", "0.15"]
+                    # the paper's photometric weights and stacked-frames pose network (the
+                    # claim under test is the paper's), as in the committed runs; the demo
+                    # itself now weighs L1 0.85 and reads matching costs
+                    "--alpha", "0.15", "--pose-net", "frames"]
             if steps:
                 argv += ["--steps", str(steps)]
             r = demo.main(argv)
