@@ -149,6 +149,12 @@ EQUIVALENT: dict[str, str] = {
     # photometric._photometric_maps: SSIM >= -1 (Cauchy-Schwarz on both factors), so
     # (1 - SSIM) / 2 <= 1 but for rounding: an upper clamp of 2 instead of 1 never binds
     "geomloss/photometric.py:128:77: 1 -> 2": "(1 - SSIM) / 2 <= 1: the upper clamp never binds",
+    # photometric.smoothness_loss: on an empty batch both sums are exactly 0 (and their
+    # gradients empty), so their difference is their sum
+    "geomloss/photometric.py:246:24: + -> -": "0 - 0 == 0 + 0 on an empty batch",
+    # photometric.masked_mean: check_mask admits a mask of 1 or C channels, so the channel ratio
+    # is an exact integer and true division gives the same count
+    "geomloss/photometric.py:292:42: // -> /": "C // 1 == C / 1 and C // C == C / C",
     # warp.sample: tensor is checked to be (B, C, H, W)
     "geomloss/warp.py:457:28: - -> ": "shape[2:] of the 4-d tensor is shape[-2:]",
 }

@@ -215,6 +215,16 @@ def test_masked_mean_ignores_non_finite_outside_mask():
     torch.testing.assert_close(x.grad, 0.5 * mask.float())
 
 
+@pytest.mark.parametrize("per_image", [False, True])
+def test_masked_mean_soft_mask_lighter_than_one_pixel(per_image):
+    # A soft mask whose whole weight is below one pixel's is still a weighted mean: only an
+    # empty mask (weight exactly 0) is special.
+    x = torch.tensor([[[[2.0, 4.0]]]], dtype=torch.float64)
+    mask = torch.tensor([[[[0.1, 0.3]]]], dtype=torch.float64)
+    y = masked_mean(x, mask, per_image=per_image)
+    torch.testing.assert_close(y.reshape(()), torch.tensor(3.5, dtype=torch.float64))
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("per_image", [False, True])
 def test_masked_mean_empty_mask_is_zero_with_zero_gradient(dtype, per_image):
