@@ -219,6 +219,16 @@ def test_local_costs_find_the_shift_and_ignore_exposure() -> None:
     torch.testing.assert_close(lit, exact, rtol=1e-8, atol=1e-8)
 
 
+def test_local_costs_gradcheck() -> None:
+    g = torch.Generator().manual_seed(0)
+    t = torch.rand(1, 1, 5, 6, dtype=torch.float64, generator=g, requires_grad=True)
+    src = torch.rand(1, 1, 5, 6, dtype=torch.float64, generator=g, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda a, b: local_costs(a, b, 1), (t, src))
+    # An untextured patch (variance 0): eps keeps the square root's gradient finite.
+    flat = torch.full((1, 1, 5, 6), 0.5, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda a, b: local_costs(a, b, 1), (flat, src))
+
+
 def test_local_costs_bad_inputs() -> None:
     x = torch.rand(1, 1, 8, 8)
     with pytest.raises(ValueError, match="target, source"):

@@ -570,21 +570,12 @@ def test_streets(tiny, tmp_path: Path) -> None:
     assert np.linalg.norm(pc[:, :2] - pd[:, :2], axis=1).max() < 3.0   # the same street again
 
 
-def test_streets_bad_values(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+@pytest.mark.parametrize("knob", ["passes", "streets"])
+def test_drive_counts_bad_values(knob: str, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     for bad in (0, -1, 1.5, True, "2"):
-        with pytest.raises(ValueError, match="streets"):
-            generate(tmp_path / "bad", streets=bad, **TINY)
+        with pytest.raises(ValueError, match=knob):
+            generate(tmp_path / "bad", **{knob: bad}, **TINY)
     assert not (tmp_path / "bad").exists()
     with pytest.raises(SystemExit):
-        main(["--out", str(tmp_path / "bad"), "--streets", "0"])
-    assert "--streets: expected an integer >= 1, got 0" in capsys.readouterr().err
-
-
-def test_passes_bad_values(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    for bad in (0, -1, 1.5, True, "2"):
-        with pytest.raises(ValueError, match="passes"):
-            generate(tmp_path / "bad", passes=bad, **TINY)
-    assert not (tmp_path / "bad").exists()
-    with pytest.raises(SystemExit):
-        main(["--out", str(tmp_path / "bad"), "--passes", "0"])
-    assert "--passes: expected an integer >= 1, got 0" in capsys.readouterr().err
+        main(["--out", str(tmp_path / "bad"), f"--{knob}", "0"])
+    assert f"--{knob}: expected an integer >= 1, got 0" in capsys.readouterr().err

@@ -195,7 +195,7 @@ def test_ema_averages_the_weights_and_resumes_exactly(tiny, tmp_path) -> None:
 
 
 def test_ema_bad_decay_and_missing_average(tiny, tmp_path) -> None:
-    for bad in ("1", "1.5"):
+    for bad in ("1", "1.5", "-0.5"):
         with pytest.raises(UserError, match="--ema"):
             train_mod.train(train_mod.parse_args(
                 _args(tiny["dump"], tmp_path / f"bad{bad}", "--steps", "1", "--ema", bad)))

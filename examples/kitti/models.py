@@ -36,7 +36,9 @@ from geomloss.se3 import pose_vec_to_matrix, se3_inverse
 __all__ = [
     "DepthNet",
     "PoseNet",
+    "PairPoseNet",
     "CostPoseNet",
+    "POSE_NETS",
     "local_costs",
     "SfMModel",
     "build_model",
@@ -256,6 +258,14 @@ def _check_snippet(images: torch.Tensor) -> None:
         raise ValueError(f"images: expected shape (B, 3, 3, H, W), got {tuple(images.shape)}")
 
 
+def _read_poses(vectors: torch.Tensor, rotation: str, pairs: bool
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+    """``T_12, T_32`` from ``(B, 2, 6)`` pose vectors: of sources 1 and 3, or (``pairs``) of
+    ``T_12`` and ``T_23``, whose inverse is ``T_32``."""
+    T = pose_vec_to_matrix(vectors, rotation=rotation)
+    return T[:, 0], (se3_inverse(T[:, 1]) if pairs else T[:, 1])
+
+
 def _pose_convs(cin: int, channels: tuple[int, ...]) -> nn.Sequential:
     """The pose CNN's 7 stride-2 convolutions (kernels 7, 5, then 3) with ReLUs."""
     layers: list[nn.Module] = []
@@ -280,8 +290,8 @@ class PoseNet(nn.Module):
         ((2, 4, 4), (2, 4, 4))
     """
 
-    #: Frames stacked into one input and poses read from it.
-    _frames, _poses = 3, 2
+    #: Frames stacked into one input, and whether the two poses are of consecutive pairs.
+    _frames, _pairs = 3, False
 
     def __init__(
         self,
@@ -293,7 +303,7 @@ class PoseNet(nn.Module):
         if len(channels) != 7:
             raise ValueError(f"channels: expected 7 values, got {len(channels)}")
         self.convs = _pose_convs(3 * self._frames, channels)
-        self.pose_pred = nn.Conv2d(channels[-1], 6 * self._poses, 1)
+        self.pose_pred = nn.Conv2d(channels[-1], 6 if self._pairs else 12, 1)
         self.rotation, self.scale = rotation, scale
         # SfMLearner's initialisation (Xavier weights, zero biases). PyTorch's default shrinks
         # the signal about 2.5x per layer and keeps random biases, so after 7 layers the output
@@ -310,8 +320,7 @@ class PoseNet(nn.Module):
         return self.scale * out.view(-1, 2, 6)
 
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        T = pose_vec_to_matrix(self.pose_vectors(images), rotation=self.rotation)
-        return T[:, 0], T[:, 1]
+        return _read_poses(self.pose_vectors(images), self.rotation, self._pairs)
 
 
 class PairPoseNet(PoseNet):
@@ -331,7 +340,7 @@ class PairPoseNet(PoseNet):
         ((2, 4, 4), (2, 4, 4))
     """
 
-    _frames, _poses = 2, 1
+    _frames, _pairs = 2, True
 
     def pose_vectors(self, images: torch.Tensor) -> torch.Tensor:
         """``(B, 2, 6)`` pose vectors ``[tx, ty, tz, r1, r2, r3]`` of ``T_12`` and ``T_23``."""
@@ -340,10 +349,6 @@ class PairPoseNet(PoseNet):
         pairs = torch.cat([x[:, 0:2].flatten(1, 2), x[:, 1:3].flatten(1, 2)])
         out = self.pose_pred(self.convs(pairs)).mean(dim=(2, 3))
         return self.scale * out.unflatten(0, (2, -1)).transpose(0, 1)
-
-    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        T = pose_vec_to_matrix(self.pose_vectors(images), rotation=self.rotation)
-        return T[:, 0], se3_inverse(T[:, 1])
 
 
 def _standardise(x: torch.Tensor, window: int, eps: float) -> torch.Tensor:
@@ -463,8 +468,7 @@ class CostPoseNet(nn.Module):
         return self.scale * out.view(-1, 2, 6)
 
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        T = pose_vec_to_matrix(self.pose_vectors(images), rotation=self.rotation)
-        return T[:, 0], (se3_inverse(T[:, 1]) if self.pairs else T[:, 1])
+        return _read_poses(self.pose_vectors(images), self.rotation, self.pairs)
 
 
 class SfMModel(nn.Module):

@@ -573,9 +573,9 @@ class Trainer:
         # The averaged weights (every state entry: BatchNorm's statistics follow the weights they
         # normalise); evaluation uses them, training goes on from the live ones.
         self.ema: dict[str, torch.Tensor] | None = None
+        if not 0 <= a.ema < 1:
+            raise UserError(f"--ema: expected a decay in [0, 1), got {a.ema}")
         if a.ema > 0:
-            if not a.ema < 1:
-                raise UserError(f"--ema: expected a decay in [0, 1), got {a.ema}")
             self.ema = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
 
     def build_loader(self) -> None:

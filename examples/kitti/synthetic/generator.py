@@ -717,6 +717,12 @@ def generate(out_dir: str | os.PathLike, frames: int = 200, seed: int = 0,
         cv2.setNumThreads(cv_threads)
 
 
+def _count(value: object, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
 def _generate(out_dir: str | os.PathLike, frames: int, seed: int, size: tuple[int, int],
               test_frames: int | None, date: str, workers: int | None,
               lidar_azimuths: int | None, progress: bool, inc: Inconsistency,
@@ -724,12 +730,7 @@ def _generate(out_dir: str | os.PathLike, frames: int, seed: int, size: tuple[in
               streets: int = 1) -> SyntheticKitti:
     if frames < 3:
         raise ValueError(f"frames must be >= 3 (3-frame snippets), got {frames}")
-    if isinstance(passes, bool) or not isinstance(passes, numbers.Integral) or passes < 1:
-        raise ValueError(f"passes must be an integer >= 1, got {passes!r}")
-    passes = int(passes)
-    if isinstance(streets, bool) or not isinstance(streets, numbers.Integral) or streets < 1:
-        raise ValueError(f"streets must be an integer >= 1, got {streets!r}")
-    streets = int(streets)
+    passes, streets = _count(passes, "passes"), _count(streets, "streets")
     test_frames = max(5, frames // 4) if test_frames is None else test_frames
     if test_frames < 3:
         raise ValueError(f"test_frames must be >= 3, got {test_frames}")
@@ -889,10 +890,9 @@ def _main(argv: list[str]) -> None:
     except (TypeError, ValueError) as e:   # name the flag, not the field
         name, _, rest = str(e).partition(":")
         ap.error(f"--{name.replace('_', '-')}:{rest}")
-    if args.passes < 1:
-        ap.error(f"--passes: expected an integer >= 1, got {args.passes}")
-    if args.streets < 1:
-        ap.error(f"--streets: expected an integer >= 1, got {args.streets}")
+    for name in ("passes", "streets"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name}: expected an integer >= 1, got {getattr(args, name)}")
     d = generate(args.out, frames=args.frames, seed=args.seed, size=tuple(args.size),
                  test_frames=args.test_frames, date=args.date, workers=args.workers,
                  progress=not args.no_progress, inconsistency=inc, overwrite=args.overwrite,
