@@ -24,6 +24,7 @@ Run from the repository root, e.g.::
     python tests/mutation.py --module geomloss/se3.py --sample 0.05 --seed 0
     python tests/mutation.py --module geomloss/warp.py --list          # ids only, runs nothing
     python tests/mutation.py --id 'geomloss/warp.py:160:26: + -> -'    # one mutant
+    python tests/mutation.py --module geomloss/se3.py --part 2/2       # every 2nd, from the 2nd
 
 A mutant runs the module's whole test file (until its first failure), so a full run costs
 (number of mutants) x (seconds per test file): hours for the larger modules on two cores; the
@@ -357,6 +358,17 @@ def _scratch_env(work: Path) -> dict[str, str]:
     return env
 
 
+def _part(text: str, parser: argparse.ArgumentParser) -> tuple[int, int]:
+    """``K/N`` as two integers with 1 <= K <= N."""
+    try:
+        k, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        parser.error(f"--part: expected K/N, e.g. 1/2, got {text!r}")
+    if not 1 <= k <= n:
+        parser.error(f"--part: expected 1 <= K <= N, got {text!r}")
+    return k, n
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--module", action="append", default=[],
@@ -365,6 +377,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="fraction of each module's mutants to run (default 1: all)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the sample (default 0)")
     parser.add_argument("--max", type=int, default=None, help="at most N mutants per module")
+    parser.add_argument("--part", default=None, metavar="K/N",
+                        help="run every N-th chosen mutant from the K-th (one share of a run that "
+                             "N processes split; each prints its own score)")
     parser.add_argument("--id", action="append", default=[],
                         help="run exactly this mutant (an id as printed; repeatable)")
     parser.add_argument("--timeout", type=float, default=None,
@@ -375,6 +390,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not 0.0 < args.sample <= 1.0:
         parser.error("--sample: expected a fraction in (0, 1]")
+    part = _part(args.part, parser) if args.part else (1, 1)
     root = Path(__file__).resolve().parents[1]
     modules = list(dict.fromkeys(args.module + [i.split(":", 1)[0] for i in args.id]))
     if not modules:
@@ -399,6 +415,7 @@ def main(argv: list[str] | None = None) -> int:
             picked = sorted(rng.sample(every, k), key=every.index)
         if args.max is not None:
             picked = picked[: args.max]
+        picked = picked[part[0] - 1 :: part[1]]
         chosen[module] = picked
         print(f"{module}: {len(every)} mutants, {len(picked)} chosen -> {_test_file_of(module)}")
     if args.list:
