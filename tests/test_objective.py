@@ -294,6 +294,11 @@ def test_bad_inputs_name_the_argument() -> None:
         snippet_losses(config, images, depths, T_12, T_32[:, :3], K, matches, valid)
     with pytest.raises(ValueError, match="matches: required"):
         snippet_losses(config, images, depths, T_12, T_32, K)
+    # either one missing is the same error (kills `or` -> `and`)
+    with pytest.raises(ValueError, match="^matches: required"):
+        snippet_losses(config, images, depths, T_12, T_32, K, matches, None)
+    with pytest.raises(ValueError, match="^matches: required"):
+        snippet_losses(config, images, depths, T_12, T_32, K, None, valid)
     with pytest.raises(TypeError, match="matches_valid: expected dtype torch.bool"):
         snippet_losses(config, images, depths, T_12, T_32, K, matches, valid.float())
     with pytest.raises(TypeError, match="K: expected dtype"):
@@ -318,6 +323,38 @@ def test_bad_inputs_name_the_argument() -> None:
     for bad in (True, 2.0):
         with pytest.raises(TypeError, match=r"^num_scales: expected an int, got (bool|float)$"):
             ObjectiveConfig(num_scales=bad)
+
+
+@pytest.mark.parametrize("name", ["alpha", "beta", "gamma_epipolar", "gamma_reprojection",
+                                  "mu_depth", "mu_multiview", "sigma_e", "sigma_g"])
+def test_config_ranges_include_their_ends(name: str) -> None:
+    """Every weight accepts exactly 0 and refuses the smallest negative number; alpha accepts
+    exactly 1 and the percentiles exactly 100, and just above is refused."""
+    assert getattr(ObjectiveConfig(**{name: 0}), name) == 0
+    assert getattr(ObjectiveConfig(**{name: 0.0}), name) == 0.0
+    with pytest.raises(ValueError, match=rf"^{name}: expected a non-negative value, got -5e-324$"):
+        ObjectiveConfig(**{name: -5e-324})
+    top = {"alpha": 1.0, "sigma_e": 100.0, "sigma_g": 100.0}.get(name)
+    if top is not None:
+        assert getattr(ObjectiveConfig(**{name: top}), name) == top
+        with pytest.raises(ValueError, match=rf"^{name}: expected a value in "):
+            ObjectiveConfig(**{name: float(np.nextafter(top, np.inf))})
+    if name in ("sigma_e", "sigma_g"):
+        with pytest.raises(ValueError, match=rf"^{name}: expected a value in \[0, 100\], got 100.5$"):
+            ObjectiveConfig(**{name: 100.5})
+
+
+def test_an_empty_list_of_depths_is_refused() -> None:
+    images, depths, T_12, T_32, K, matches, valid = _inputs(10)
+    for empty in ([], ()):
+        with pytest.raises(TypeError, match=r"^depths: expected a tensor \(B, 3, 1, H, W\) or a "
+                                            r"non-empty list of them, got (list|tuple)$"):
+            snippet_losses(ObjectiveConfig(), images, empty, T_12, T_32, K, matches, valid)
+    # one scale in a list is the same as the bare tensor
+    config = replace(ObjectiveConfig(), num_scales=1)
+    a = snippet_losses(config, images, [depths], T_12, T_32, K, matches, valid)["total"]
+    b = snippet_losses(config, images, depths, T_12, T_32, K, matches, valid)["total"]
+    assert torch.equal(a, b)
 
 
 def test_ties_between_the_sources_go_to_frame_1() -> None:
@@ -429,6 +466,18 @@ VARIANTS = {
     "depth smoothness, calibrated": dict(smooth_disparity=False, epipolar_units="calibrated"),
     "two scales": dict(num_scales=2),
 }
+
+
+def test_valid_ssim_padding_with_a_batch_of_three() -> None:
+    """The one-pixel border of ``ssim_padding="valid"`` is one mask for every snippet of any
+    batch (kills a border mask of batch 2, which only broadcasts against B = 1 or 2)."""
+    from tests.reference.objective_old import snippet_losses as old_snippet_losses
+
+    images, depths, T_12, T_32, K, matches, valid = _inputs(3, B=3)
+    config = ObjectiveConfig(ssim_padding="valid")
+    new = snippet_losses(config, images, depths, T_12, T_32, K, matches, valid)
+    old = old_snippet_losses(config, images, depths, T_12, T_32, K, matches, valid)
+    assert torch.allclose(new["total"], old["total"], rtol=1e-12, atol=0)
 
 
 def _compare_with_frozen_copy(config: ObjectiveConfig, dtype: torch.dtype, seed: int) -> None:
