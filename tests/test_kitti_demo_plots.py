@@ -151,3 +151,22 @@ def test_demo_refuses_data_of_another_pass_count(tmp_path: Path) -> None:
         demo._data(args, 0.0)
     args = demo._parser().parse_args(["--out", str(tmp_path), "--passes", "2"])
     assert demo._data(args, 0.0)["raw"] == root / "raw"
+
+
+def test_demo_settings_reach_the_trainer(tmp_path: Path) -> None:
+    """Every setting the demo prints in its table's heading is what its training runs get."""
+    from examples.kitti import train as train_mod
+
+    args = demo._parser().parse_args(["--beta", "0.02", "--alpha", "0.8", "--steps", "7"])
+    cmd = demo.train_command(args, "mask", tmp_path / "dump", tmp_path / "run")
+    assert cmd[1:3] == ["-m", "examples.kitti.train"]
+    a = train_mod.parse_args(cmd[3:])
+    config = train_mod.objective_config(a)
+    assert (config.alpha, config.beta, config.depth_variant) == (0.8, 0.02, "projected")
+    assert (a.config, a.steps, a.pose_net, a.lr_decay_at, a.flip) == ("mask", 7, "costs", 0.75,
+                                                                       "none")
+    # the demo's defaults: the smoothness weight is not the paper's
+    default = train_mod.parse_args(demo.train_command(demo._parser().parse_args([]), "baseline",
+                                                      tmp_path / "dump", tmp_path / "run")[3:])
+    assert train_mod.objective_config(default).beta == 0.03
+    assert train_mod.objective_config(train_mod.parse_args(["--data", "x"])).beta == 0.1

@@ -17,9 +17,10 @@
    shows the mirrored camera rig, whose constant heading offset then averages out of what the
    pose network can learn), the L1 term weighted 0.85 against SSIM's 0.15 (``--alpha``; the
    paper weighs them the other way round, but at this resolution SSIM's optimum shortens the
-   step to the frame ahead by 4-5 %). The full objective's consistency terms compare depths exactly
-   (``--depth-variant projected``): the paper's mean alignment biases the pose under forward
-   motion and cost the full objective its depth accuracy;
+   step to the frame ahead by 4-5 %), the smoothness weighted 0.03 (``--beta``; the paper's 0.1
+   blurs the depth edges at this resolution). The full objective's consistency terms compare
+   depths exactly (``--depth-variant projected``): the paper's mean alignment biases the pose
+   under forward motion and cost the full objective its depth accuracy;
 4. evaluates both: depth on the test drive's Eigen-format split (dense ground truth, caps 80 m /
    50 m / none) and pose on odometry sequence 09 (snippet ATE with 3 and 5 frames, Sim(3) APE of
    the chained trajectory), next to the trivial rows of the same frames (a constant depth map,
@@ -122,6 +123,25 @@ def _prepare(args: argparse.Namespace, data: dict[str, Path], t0: float) -> Path
     return dump
 
 
+def train_command(args: argparse.Namespace, config: str, dump: Path, run: Path) -> list[str]:
+    """The ``examples.kitti.train`` command line of one ablation row ``config`` of the demo."""
+    cmd = [sys.executable, "-m", "examples.kitti.train", "--data", str(dump),
+           "--config", config, "--out", str(run), "--steps", str(args.steps),
+           "--batch-size", str(args.batch_size), "--resnet", str(args.resnet),
+           "--seed", str(args.seed), "--workers", "0", "--ckpt-every", "100",
+           "--image-every", "500", "--no-progress", "--resume-if-exists",
+           "--lr", str(args.lr),
+           "--num-scales", str(args.num_scales), "--depth-output", args.depth_output,
+           "--pose-scale", str(args.pose_scale), "--pose-channels", args.pose_channels,
+           "--pose-net", args.pose_net,
+           "--depth-downsample", str(args.depth_downsample), "--flip", args.flip,
+           "--depth-variant", args.depth_variant, "--alpha", str(args.alpha),
+           "--beta", str(args.beta), "--ema", str(args.ema)]
+    if args.lr_decay_at is not None:
+        cmd += ["--lr-decay-at", str(args.lr_decay_at)]
+    return cmd
+
+
 def _train(args: argparse.Namespace, dump: Path, t0: float) -> dict[str, Path]:
     runs = {c: Path(args.out) / "runs" / c for c in args.configs}
     reused = []
@@ -143,20 +163,7 @@ def _train(args: argparse.Namespace, dump: Path, t0: float) -> dict[str, Path]:
         while pending and len(procs) < max(1, args.jobs):
             c = pending.pop(0)
             runs[c].mkdir(parents=True, exist_ok=True)
-            cmd = [sys.executable, "-m", "examples.kitti.train", "--data", str(dump),
-                   "--config", c, "--out", str(runs[c]), "--steps", str(args.steps),
-                   "--batch-size", str(args.batch_size), "--resnet", str(args.resnet),
-                   "--seed", str(args.seed), "--workers", "0", "--ckpt-every", "100",
-                   "--image-every", "500", "--no-progress", "--resume-if-exists",
-                   "--lr", str(args.lr),
-                   "--num-scales", str(args.num_scales), "--depth-output", args.depth_output,
-                   "--pose-scale", str(args.pose_scale), "--pose-channels", args.pose_channels,
-                   "--pose-net", args.pose_net,
-                   "--depth-downsample", str(args.depth_downsample), "--flip", args.flip,
-                   "--depth-variant", args.depth_variant, "--alpha", str(args.alpha),
-                   "--ema", str(args.ema)]
-            if args.lr_decay_at is not None:
-                cmd += ["--lr-decay-at", str(args.lr_decay_at)]
+            cmd = train_command(args, c, dump, runs[c])
             log = open(runs[c] / "train.log", "w")  # noqa: SIM115 (closed when it ends)
             procs[c] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log)
         for c, (p, log) in list(procs.items()):
@@ -473,6 +480,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--alpha", type=float, default=0.85,
                    help="weight of the L1 photometric term, 1 - alpha weighs SSIM (the paper: "
                         "0.15; SSIM's optimum shortens the step to the frame ahead)")
+    p.add_argument("--beta", type=float, default=0.03,
+                   help="weight of the edge-aware smoothness (the paper: 0.1; at this "
+                   "resolution it blurs the depth edges that the pose needs)")
     p.add_argument("--depth-variant", default="projected", choices=("mean_aligned", "projected"),
                    help="depth comparison of the consistency terms: the exact one (projected "
                    "depth z_s) or the paper's mean alignment, which biases the pose")
@@ -534,7 +544,7 @@ def _write_report(args: argparse.Namespace, out: Path, results: dict[str, dict],
                f"frames; {args.size[0]}x{args.size[1]} (depth encoder /{args.depth_downsample}), "
                f"ResNet-{args.resnet}, batch {args.batch_size}, {args.steps} steps per run, "
                f"{args.num_scales} scales, flip {args.flip}, depth terms {args.depth_variant}, "
-               f"L1 weight {args.alpha:g}, pose net {args.pose_net}, "
+               f"L1 weight {args.alpha:g}, smoothness {args.beta:g}, pose net {args.pose_net}, "
                f"seed {args.seed}")
     timing = (f"demo wall time {wall:.0f} s (training {t_train:.0f} s), CPU time {cpu:.0f} s, "
               f"{_cores()} cores")
