@@ -63,6 +63,24 @@ EQUIVALENT: dict[str, str] = {
     "geomloss/se3.py:79:44: 2.0 -> 2.02": "the closed forms' substitute angle, weight 0",
     "geomloss/se3.py:79:44: 2.0 -> 3.0": "the closed forms' substitute angle, weight 0",
     "geomloss/se3.py:79:48: * -> /": "the closed forms' substitute angle (20 or 2), weight 0",
+    # _se3_matrix: R holds exactly 9 entries, so R[6:10] is R[6:9]
+    "geomloss/se3.py:173:55: 9 -> 10": "slicing past the end of the 9 rotation entries",
+    # _so3_log_entries: the near-pi branch (c <= -1/2, theta >= 120 deg) and the generic one
+    # are both accurate on either side of the threshold (the generic one is well conditioned at
+    # 120 deg, and the near-pi one's row norm bound (1 - c)/sqrt(3) >= 0.86 holds for every
+    # c <= -1/2), so moving the threshold to c <= -0.505 or dropping its inclusive end changes
+    # results by rounding only (judged, not proven)
+    "geomloss/se3.py:251:16: <= -> <": "both branches are accurate at theta = 120 deg",
+    "geomloss/se3.py:251:20: 0.5 -> 0.505": "both branches are accurate around theta = 120 deg",
+    # small = (y < switch) & (c > 0): at y == switch exactly the series and the closed form
+    # agree to rounding (the switch is placed there for that); c == 0 is theta = 90 deg, where
+    # y = 1 is far above any switch, so `c >= 0` selects the same elements
+    "geomloss/se3.py:252:15: < -> <=": "series and closed form agree at the switch itself",
+    "geomloss/se3.py:252:39: > -> >=": "c = 0 has y = 1: never a small angle",
+    # k0b = (d0 >= d1) & (d0 >= d2): at a tie of the largest diagonal entries either row is a
+    # largest one, has the same norm bound, and is parallel to n (S = (1 - c) n n^T)
+    "geomloss/se3.py:261:14: >= -> >": "at a tie either largest row of S gives the axis",
+    "geomloss/se3.py:261:27: >= -> >": "at a tie either largest row of S gives the axis",
     # se3._interleave: torch.stack already requires every entry to have one shape (callers pass
     # 3 to 16 planes of one batch shape), so entries[1].numel() is entries[0].numel()
     "geomloss/se3.py:132:68: 0 -> 1": "the stacked entries share one shape: same numel",

@@ -857,3 +857,18 @@ def test_so3_log_series_up_to_the_switch(dtype):
         tol = 1.5 * float(_asin_k(5)) * y**5 + 8 * eps * np.linalg.norm(want)
         np.testing.assert_array_less(np.abs(wk - want), tol)
     assert n_series >= 35
+
+
+@pytest.mark.parametrize("axis", [(2.0, -1.0, 1.0), (2.0, 0.0, -1.0), (-1.0, 2.0, 1.0),
+                                  (1.0, 1.0, 2.0)])
+@pytest.mark.parametrize("theta", [2.2, 3.0, PI - 1e-6])
+def test_so3_log_near_pi_reads_one_row_of_the_symmetric_part(axis, theta) -> None:
+    """Near pi the axis is the row of (R + R^T)/2 - cI = (1 - c) n n^T with the largest
+    diagonal entry. Any mix of its rows is parallel to n too, except where the mix cancels:
+    these axes make the sums row0 + row1 - row2 (n = (2, -1, 1)) and row0 + 2 row2
+    (n = (2, 0, -1)) vanish, so reading anything but the one row gives no axis at all."""
+    n = np.asarray(axis) / np.linalg.norm(axis)
+    R = Rotation.from_rotvec(theta * n).as_matrix()
+    w = se3.so3_log(torch.tensor(R, dtype=torch.float64)).numpy()
+    assert np.isfinite(w).all()
+    np.testing.assert_allclose(w, ref.so3_log_ref(R), rtol=0, atol=1e-8)
