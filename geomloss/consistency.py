@@ -24,7 +24,7 @@ from geomloss.photometric import (
     masked_mean,
 )
 from geomloss.se3 import se3_inverse
-from geomloss.warp import warp_image_and_depth
+from geomloss.warp import inverse_warp, warp_image_and_depth
 
 __all__ = [
     "normalize_depth",
@@ -227,6 +227,7 @@ def multiview_consistency_loss(
     mask_3: torch.Tensor | None = None,
     variant: str = "mean_aligned",
     reduction: str = "mean",
+    depth_part: bool = True,
 ) -> torch.Tensor:
     r"""Multi-view (triplet) consistency of the two outer frames of a snippet (Eq. 9).
 
@@ -267,6 +268,11 @@ def multiview_consistency_loss(
         reduction: ``"mean"`` (scalar, sum of the two masked means; 0 for empty masks) or
             ``"none"`` (``(B, 2, H, W)``: channel 0 the per-pixel error in frame 1, channel 1 in
             frame 3, 0 outside their masks).
+        depth_part: keep the depth difference in the per-pixel error (Eq. 9, the default);
+            ``False`` leaves its photometric part alone (the depths still set the warps, so
+            they are still trained through them). On the demo's synthetic drives the depth
+            part is what costs the full objective its depth (docs: Does the paper's claim
+            hold?).
 
     Returns:
         scalar, or ``(B, 2, H, W)``; an empty batch gives 0 (or an empty map).
@@ -288,6 +294,8 @@ def multiview_consistency_loss(
     check_tensor(T_31, "T_31", ("B", 4, 4), like=image_1, sizes=sizes)
     check_choice(variant, "variant", ("mean_aligned", "projected"))
     check_choice(reduction, "reduction", ("mean", "none"))
+    if not isinstance(depth_part, bool):
+        raise TypeError(f"depth_part: expected a bool, got {type(depth_part).__name__}")
     B = sizes["B"]
     d1 = _check_scale(scale_1, "scale_1", B, image_1) * depth_1
     d3 = _check_scale(scale_3, "scale_3", B, image_1) * depth_3
@@ -296,7 +304,8 @@ def multiview_consistency_loss(
         for m, n in ((mask_1, "mask_1"), (mask_3, "mask_3"))
     ]
     maps, total = [], image_1.new_zeros(())
-    directions = _multiview_errors(image_1, image_3, d1, d3, T_31, K, alpha, variant)
+    directions = _multiview_errors(image_1, image_3, d1, d3, T_31, K, alpha, variant,
+                                   depth_part=depth_part)
     for (err, valid), m in zip(directions, extra, strict=True):
         w = valid.to(image_1.dtype) if m is None else valid * m
         if reduction == "none":
@@ -318,11 +327,13 @@ def _multiview_errors(
     alpha: float,
     variant: str,
     moments: tuple[_TargetMoments | None, _TargetMoments | None] = (None, None),
+    depth_part: bool = True,
 ) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """The per-pixel error ``(B, 1, H, W)`` of Eq. 9 and the warp's ``valid`` for the directions
     1 ← 3 and 3 ← 1, of inputs checked by the caller and depths already at the target's scale.
     ``moments``: the SSIM moments of frames 1 and 3 (``padding="reflect"``), computed here when
-    ``None``; an objective that holds them already passes them in (the same values)."""
+    ``None``; an objective that holds them already passes them in (the same values).
+    ``depth_part=False``: the photometric part alone (the source depth is then not sampled)."""
     out = []
     for I_t, D_t, I_s, D_s, T_st, mom in (
         (image_1, depth_1, image_3, depth_3, T_31, moments[0]),
@@ -330,13 +341,18 @@ def _multiview_errors(
     ):
         # One geometry for both maps; an image that needs no gradient is sampled apart from the
         # depth, so that its input gradient is never computed.
+        if mom is None:
+            mom = _target_moments(I_t, "reflect")
+        if not depth_part:
+            image_warp = inverse_warp(I_s, D_t, T_st, K)
+            l1, dssim = _photometric_maps(mom, I_t, image_warp.image, "reflect")
+            out.append((alpha * l1 + (1 - alpha) * dssim, image_warp.valid))
+            continue
         warp = warp_image_and_depth(I_s, D_s, D_t, T_st, K)
         if variant == "mean_aligned":
             depth_err = (D_t - warp.depth).abs()
         else:
             depth_err = _projected_error(warp.depth, warp.projected_depth, warp.valid)
-        if mom is None:
-            mom = _target_moments(I_t, "reflect")
         l1, dssim = _photometric_maps(mom, I_t, warp.image, "reflect")
         out.append((alpha * l1 + (1 - alpha) * dssim + depth_err, warp.valid))
     return out

@@ -98,6 +98,9 @@ class ObjectiveConfig:
             lower the loss by shrinking the scene; the predicted translations come out in units
             of the target frame's mean depth. ``False`` keeps the depths as predicted (for
             networks whose depth is bounded and metric, monodepth2 style).
+        multiview_depth_part: keep the depth difference in the multi-view term (Eq. 9, the
+            default); ``False`` keeps its photometric part only
+            (`geomloss.consistency.multiview_consistency_loss`'s ``depth_part``).
         min_reprojection: take the ``pixel`` and ``ssim`` terms at each pixel from the source
             frame with the lower photometric error ``α·L1 + (1 − α)·L_SSIM`` (monodepth2's
             per-pixel minimum reprojection, robust to occlusions at the image borders) instead
@@ -134,6 +137,7 @@ class ObjectiveConfig:
     smooth_disparity: bool = True
     normalize_depth: bool = True
     min_reprojection: bool = False
+    multiview_depth_part: bool = True
 
     def __post_init__(self) -> None:
         for name in ("alpha", "beta", "gamma_epipolar", "gamma_reprojection", "mu_depth",
@@ -155,6 +159,9 @@ class ObjectiveConfig:
         check_choice(self.ssim_padding, "ssim_padding", ("reflect", "valid"))
         check_choice(self.epipolar_units, "epipolar_units", ("pixel", "calibrated"))
         check_choice(self.depth_variant, "depth_variant", ("mean_aligned", "projected"))
+        if not isinstance(self.multiview_depth_part, bool):
+            raise TypeError(f"multiview_depth_part: expected a bool, got "
+                            f"{type(self.multiview_depth_part).__name__}")
 
     @property
     def uses_matches(self) -> bool:
@@ -470,6 +477,7 @@ def _multiview_term(
     directions = _multiview_errors(
         images[:, 0], images[:, 2], d1, d3, T_31, K, config.alpha, config.depth_variant,
         (targets.moments[0, "reflect"], targets.moments[2, "reflect"]),
+        depth_part=config.multiview_depth_part,
     )  # fmt: skip
     for error, valid in directions:
         total = total + masked_mean(error, valid.to(images.dtype))

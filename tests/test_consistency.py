@@ -171,20 +171,23 @@ def random_triplet(seed: int, B: int, H: int, W: int):
     return I1, I3, D1, D3, T31, K, s1, s3
 
 
+@pytest.mark.parametrize("depth_part", [True, False])
 @pytest.mark.parametrize("variant", ["mean_aligned", "projected"])
 @given(seed=seeds, B=st.integers(1, 2), H=st.integers(4, 6), W=st.integers(4, 7))
-def test_multiview_matches_reference(variant, seed, B, H, W):
+def test_multiview_matches_reference(variant, depth_part, seed, B, H, W):
     I1, I3, D1, D3, T31, K, s1, s3 = random_triplet(seed, B, H, W)
-    loss_ref, maps_ref = ref.multiview_ref(I1, I3, D1, D3, T31, K, s1, s3, variant=variant)
+    loss_ref, maps_ref = ref.multiview_ref(I1, I3, D1, D3, T31, K, s1, s3, variant=variant,
+                                           depth_part=depth_part)
     args = [t64(x) for x in (I1, I3, D1, D3, T31, K)]
-    kw = dict(scale_1=t64(s1), scale_3=t64(s3), variant=variant)
+    kw = dict(scale_1=t64(s1), scale_3=t64(s3), variant=variant, depth_part=depth_part)
     loss = multiview_consistency_loss(*args, **kw)
     maps = multiview_consistency_loss(*args, **kw, reduction="none")
     assert maps.shape == (B, 2, H, W)
     np.testing.assert_allclose(loss.item(), loss_ref, rtol=1e-7, atol=1e-9)
     np.testing.assert_allclose(maps.numpy(), maps_ref, rtol=1e-7, atol=1e-9)
     loss32 = multiview_consistency_loss(*[a.float() for a in args], scale_1=t64(s1).float(),
-                                        scale_3=t64(s3).float(), variant=variant)
+                                        scale_3=t64(s3).float(), variant=variant,
+                                        depth_part=depth_part)
     np.testing.assert_allclose(loss32.item(), loss_ref, rtol=1e-3, atol=1e-3)
 
 
@@ -240,17 +243,35 @@ def test_multiview_degenerate_inputs(dtype):
     assert loss.item() == 0.0 and all(torch.isfinite(x).all() for x in g)
 
 
-@pytest.mark.parametrize("variant", ["mean_aligned", "projected"])
+@pytest.mark.parametrize("variant", ["mean_aligned", "projected", "no depth part"])
 def test_multiview_gradcheck(variant):
     # A fixed draw whose target pixels sit away from the mask's edges and the bilinear kinks
     # (gradcheck's finite differences must not flip a pixel in or out of M_13).
     I1, I3, D1, D3, T31, K, s1, s3 = random_triplet(GRADCHECK_SEED, 1, 4, 5)
     I1, I3, D1, D3, T31 = (t64(x).requires_grad_() for x in (I1, I3, D1, D3, T31))
     s1, s3 = t64(s1).requires_grad_(), t64(s3).requires_grad_()
+    kw = (dict(variant=variant) if variant != "no depth part" else dict(depth_part=False))
     fn = lambda a, b, c, d, T, x, y: multiview_consistency_loss(  # noqa: E731
-        a, b, c, d, T, t64(K), scale_1=x, scale_3=y, variant=variant
+        a, b, c, d, T, t64(K), scale_1=x, scale_3=y, **kw
     )
     assert torch.autograd.gradcheck(fn, (I1, I3, D1, D3, T31, s1, s3), atol=1e-6)
+
+
+def test_multiview_without_depth_part_is_its_photometric_part():
+    """``depth_part=False``: the per-pixel error of each direction is the photometric part of
+    Eq. 9 alone; the depth part is what the two calls differ by, and it is not zero here."""
+    I1, I3, D1, D3, T31, K, s1, s3 = random_triplet(7, 2, 5, 6)
+    args = [t64(x) for x in (I1, I3, D1, D3, T31, K)]
+    for variant in ("mean_aligned", "projected"):
+        both = multiview_consistency_loss(*args, variant=variant, reduction="none")
+        photo = multiview_consistency_loss(*args, variant=variant, reduction="none",
+                                           depth_part=False)
+        assert (photo <= both).all() and (both - photo).abs().max() > 1e-3
+    d1 = t64(D1).requires_grad_()
+    loss = multiview_consistency_loss(t64(I1), t64(I3), d1, t64(D3), t64(T31), t64(K),
+                                      depth_part=False)
+    (g,) = torch.autograd.grad(loss, d1)
+    assert torch.isfinite(g).all() and g.abs().sum() > 0  # still trains the depth via the warp
 
 
 def test_multiview_float32_gradient_finite():
@@ -394,6 +415,9 @@ def test_bad_inputs():
         multiview_consistency_loss(img, img, d, d, T, K, reduction="sum")
     with pytest.raises(ValueError, match="variant"):
         multiview_consistency_loss(img, img, d, d, T, K, variant="paper")
+    for bad in (1, "no", None):
+        with pytest.raises(TypeError, match="depth_part"):
+            multiview_consistency_loss(img, img, d, d, T, K, depth_part=bad)
 
 
 # ----------------------------------------------------------------------------- hostile input

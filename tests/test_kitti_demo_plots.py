@@ -170,3 +170,10 @@ def test_demo_settings_reach_the_trainer(tmp_path: Path) -> None:
                                                       tmp_path / "dump", tmp_path / "run")[3:])
     assert train_mod.objective_config(default).beta == 0.03
     assert train_mod.objective_config(train_mod.parse_args(["--data", "x"])).beta == 0.1
+    # the full objective's multi-view term without its depth part, unless asked for; train's
+    # default is the paper's Eq. 9
+    assert not config.multiview_depth_part
+    on = demo._parser().parse_args(["--multiview-depth", "on"])
+    cmd = demo.train_command(on, "mask", tmp_path / "dump", tmp_path / "run")
+    assert train_mod.objective_config(train_mod.parse_args(cmd[3:])).multiview_depth_part
+    assert train_mod.objective_config(train_mod.parse_args(["--data", "x"])).multiview_depth_part

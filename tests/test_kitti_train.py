@@ -105,6 +105,16 @@ def test_depth_variant_reaches_every_stage() -> None:
     assert train_mod.objective_config(a).depth_variant == "mean_aligned"  # the paper's
 
 
+def test_multiview_depth_reaches_every_stage() -> None:
+    a = train_mod.parse_args(["--data", "x", "--config", "mask", "--steps", "8",
+                              "--pretrain-steps", "2", "--multiview-depth", "off"])
+    assert {train_mod.stage_config(a, i)[1].multiview_depth_part for i in range(8)} == {False}
+    a = train_mod.parse_args(["--data", "x", "--config", "mask"])
+    assert train_mod.objective_config(a).multiview_depth_part  # the paper's Eq. 9
+    with pytest.raises(SystemExit):
+        train_mod.parse_args(["--data", "x", "--multiview-depth", "no"])
+
+
 def test_alpha_reaches_every_stage() -> None:
     a = train_mod.parse_args(["--data", "x", "--config", "mask", "--steps", "8",
                               "--alpha", "0.85"])
@@ -475,7 +485,8 @@ def test_run_folder_records_settings(two_steps) -> None:
 @pytest.mark.parametrize("change", [("--lr", "1e-3"), ("--batch-size", "1"), ("--seed", "1"),
                                     ("--num-scales", "2"), ("--resnet", "34"),
                                     ("--config", "epipolar"), ("--depth-output", "log"),
-                                    ("--depth-variant", "projected")])
+                                    ("--depth-variant", "projected"),
+                                    ("--multiview-depth", "off")])
 def test_resume_refuses_changed_settings(tiny, two_steps, tmp_path, change) -> None:
     out = _copy(two_steps, tmp_path)
     before = (out / "history.jsonl").read_text()

@@ -344,6 +344,31 @@ def test_config_ranges_include_their_ends(name: str) -> None:
             ObjectiveConfig(**{name: 100.5})
 
 
+@pytest.mark.parametrize("name", ["multiview", "mask"])
+@pytest.mark.parametrize("seed", [3, 17])
+def test_multiview_without_its_depth_part_matches_numpy_reference(name: str, seed: int) -> None:
+    config = replace(ABLATIONS[name], multiview_depth_part=False)
+    images, depths, T_12, T_32, K, matches, valid = _inputs(seed)
+    terms = snippet_losses(config, images, depths, T_12, T_32, K, matches, valid)
+    ref = objective_ref(*_np(images, depths, T_12, T_32, K), matches.numpy(), valid.numpy(),
+                        set(config.weights()), config.use_mask, multiview_depth_part=False)
+    assert set(terms) == set(ref)
+    for key, value in ref.items():
+        assert terms[key].item() == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    # only the multi-view term moves, and it drops: its depth part is not zero on these inputs
+    paper = snippet_losses(ABLATIONS[name], images, depths, T_12, T_32, K, matches, valid)
+    for key in set(terms) - {"multiview", "total"}:
+        assert torch.equal(terms[key], paper[key]), key
+    assert terms["multiview"] < paper["multiview"] - 1e-3
+
+
+def test_multiview_depth_part_is_a_bool() -> None:
+    assert ObjectiveConfig().multiview_depth_part  # the paper's Eq. 9
+    for bad in (0, "False", None):
+        with pytest.raises(TypeError, match=r"^multiview_depth_part: expected a bool, got "):
+            ObjectiveConfig(multiview_depth_part=bad)  # type: ignore[arg-type]
+
+
 def test_an_empty_list_of_depths_is_refused() -> None:
     images, depths, T_12, T_32, K, matches, valid = _inputs(10)
     for empty in ([], ()):

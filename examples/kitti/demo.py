@@ -20,7 +20,9 @@
    step to the frame ahead by 4-5 %), the smoothness weighted 0.03 (``--beta``; the paper's 0.1
    blurs the depth edges at this resolution). The full objective's consistency terms compare
    depths exactly (``--depth-variant projected``): the paper's mean alignment biases the pose
-   under forward motion and cost the full objective its depth accuracy;
+   under forward motion and cost the full objective its depth accuracy; and its multi-view
+   term (Eq. 9) keeps only its photometric part (``--multiview-depth off``): the depth part
+   costs the full objective its depth on these drives;
 4. evaluates both: depth on the test drive's Eigen-format split (dense ground truth, caps 80 m /
    50 m / none) and pose on odometry sequence 09 (snippet ATE with 3 and 5 frames, Sim(3) APE of
    the chained trajectory), next to the trivial rows of the same frames (a constant depth map,
@@ -136,7 +138,8 @@ def train_command(args: argparse.Namespace, config: str, dump: Path, run: Path) 
            "--pose-net", args.pose_net,
            "--depth-downsample", str(args.depth_downsample), "--flip", args.flip,
            "--depth-variant", args.depth_variant, "--alpha", str(args.alpha),
-           "--beta", str(args.beta), "--ema", str(args.ema)]
+           "--beta", str(args.beta), "--multiview-depth", args.multiview_depth,
+           "--ema", str(args.ema)]
     if args.lr_decay_at is not None:
         cmd += ["--lr-decay-at", str(args.lr_decay_at)]
     return cmd
@@ -486,6 +489,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--depth-variant", default="projected", choices=("mean_aligned", "projected"),
                    help="depth comparison of the consistency terms: the exact one (projected "
                    "depth z_s) or the paper's mean alignment, which biases the pose")
+    p.add_argument("--multiview-depth", default="off", choices=("on", "off"),
+                   help="the depth part of the full objective's multi-view term (Eq. 9; the "
+                   "paper: on; it costs the full objective its depth here)")
     p.add_argument("--flip", default="none", choices=("image-centre", "principal-point", "none"),
                    help="horizontal flip augmentation of the training snippets (train --flip)")
     p.add_argument("--ema", type=float, default=0.0,
@@ -544,6 +550,7 @@ def _write_report(args: argparse.Namespace, out: Path, results: dict[str, dict],
                f"frames; {args.size[0]}x{args.size[1]} (depth encoder /{args.depth_downsample}), "
                f"ResNet-{args.resnet}, batch {args.batch_size}, {args.steps} steps per run, "
                f"{args.num_scales} scales, flip {args.flip}, depth terms {args.depth_variant}, "
+               f"multi-view depth part {args.multiview_depth}, "
                f"L1 weight {args.alpha:g}, smoothness {args.beta:g}, pose net {args.pose_net}, "
                f"seed {args.seed}")
     timing = (f"demo wall time {wall:.0f} s (training {t_train:.0f} s), CPU time {cpu:.0f} s, "

@@ -102,7 +102,7 @@ SETTINGS = (
     "lr_decay", "beta1", "beta2", "resnet", "pretrained", "pose_channels", "pose_net",
     "rotation",
     "min_depth", "max_depth", "depth_output", "depth_downsample", "pose_scale", "num_scales",
-    "alpha", "beta", "depth_variant", "seed",
+    "alpha", "beta", "depth_variant", "multiview_depth", "seed",
     "clip_grad", "no_augment", "flip", "ema",
 )
 
@@ -205,6 +205,9 @@ def _objective_flags(g: argparse._ArgumentGroup) -> None:
     g.add_argument("--depth-variant", default=None, choices=("mean_aligned", "projected"),
                    help="depth comparison of the consistency terms (default: the configuration's, "
                    "the paper's mean alignment; projected: the exact one, SC-SfMLearner's)")
+    g.add_argument("--multiview-depth", default=None, choices=("on", "off"),
+                   help="the depth part of the multi-view term, Eq. 9 (default: the "
+                   "configuration's, the paper's on; off: its photometric part only)")
 
 
 def _process_flags(g: argparse._ArgumentGroup) -> None:
@@ -289,7 +292,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 def objective_config(args: argparse.Namespace) -> ObjectiveConfig:
     """The ablation row ``--config`` (with ``--num-scales``, ``--alpha``, ``--beta``,
-    ``--depth-variant``)."""
+    ``--depth-variant``, ``--multiview-depth``)."""
     cfg = ABLATIONS[args.config]
     if getattr(args, "num_scales", None):
         cfg = dataclasses.replace(cfg, num_scales=args.num_scales)
@@ -299,6 +302,8 @@ def objective_config(args: argparse.Namespace) -> ObjectiveConfig:
         cfg = dataclasses.replace(cfg, beta=args.beta)
     if getattr(args, "depth_variant", None) is not None:
         cfg = dataclasses.replace(cfg, depth_variant=args.depth_variant)
+    if getattr(args, "multiview_depth", None) is not None:
+        cfg = dataclasses.replace(cfg, multiview_depth_part=args.multiview_depth == "on")
     return cfg
 
 

@@ -174,8 +174,10 @@ def depth_consistency_ref(depth_t, depth_w, mask, variant="mean_aligned", zs=Non
     return masked_mean_ref(maps, mask), maps
 
 
-def multiview_ref(I1, I3, D1, D3, T31, K, s1, s3, alpha=0.15, variant="mean_aligned"):
-    """Eq. 9 summed over both directions; inputs per batch (B, ...)."""
+def multiview_ref(I1, I3, D1, D3, T31, K, s1, s3, alpha=0.15, variant="mean_aligned",
+                  depth_part=True):
+    """Eq. 9 summed over both directions; inputs per batch (B, ...). ``depth_part=False``
+    drops the depth difference from the per-pixel error (photometric part only)."""
     total = 0.0
     B = I1.shape[0]
     maps = np.zeros((B, 2) + I1.shape[2:])
@@ -198,7 +200,7 @@ def multiview_ref(I1, I3, D1, D3, T31, K, s1, s3, alpha=0.15, variant="mean_alig
                         total_depth = w[C, v, u] + zs[v, u]
                         if valid[v, u] and total_depth > 0:
                             de[v, u] = abs(w[C, v, u] - zs[v, u]) / total_depth
-            e = photometric_ref(Ia, w[:C], alpha) + de
+            e = photometric_ref(Ia, w[:C], alpha) + (de if depth_part else 0.0)
             maps[b, direction] = np.where(valid, e, 0.0)
             num += maps[b, direction].sum()
             den += valid.sum()

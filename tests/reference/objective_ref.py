@@ -55,6 +55,7 @@ def objective_ref(
     use_mask: bool,
     normalize: bool = True,
     min_reprojection: bool = False,
+    multiview_depth_part: bool = True,
 ) -> dict[str, float]:
     """images (B,3,C,H,W), depths (B,3,1,H,W), T (B,4,4), K (B,3,3), matches (B,2,N,4).
 
@@ -62,6 +63,7 @@ def objective_ref(
     ``min_reprojection``: ``pixel`` and ``ssim`` from the source with the lower photometric
     error at each pixel (looked up pixel by pixel; frame 1 on ties), over the pixels where
     either source is valid (times the composite mask of the minimum error with ``use_mask``).
+    ``multiview_depth_part``: keep the depth difference in the multi-view error (Eq. 9).
     """
     B = images.shape[0]
     if normalize:
@@ -100,7 +102,8 @@ def objective_ref(
         out["pixel"], out["ssim"] = _min_reprojection(per_pair, target, use_mask)
     T_31 = np.stack([T_32[b] @ np.linalg.inv(T_12[b]) for b in range(B)])
     out["multiview"], _ = cr.multiview_ref(
-        images[:, 0], images[:, 2], depths[:, 0], depths[:, 2], T_31, K, ratios[0], ratios[1]
+        images[:, 0], images[:, 2], depths[:, 0], depths[:, 2], T_31, K, ratios[0], ratios[1],
+        depth_part=multiview_depth_part,
     )
     out["smooth"] = float(pr.smoothness_ref(1.0 / d_t, target))
     if matches is not None:
