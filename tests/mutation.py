@@ -84,6 +84,43 @@ EQUIVALENT: dict[str, str] = {
     # se3._interleave: torch.stack already requires every entry to have one shape (callers pass
     # 3 to 16 planes of one batch shape), so entries[1].numel() is entries[0].numel()
     "geomloss/se3.py:132:68: 0 -> 1": "the stacked entries share one shape: same numel",
+    "geomloss/se3.py:131:20: 0 -> 1": "the stacked entries share one shape",
+    # near_pi = c <= 0.5 instead of -0.5: the near-pi branch then also serves 60-120 deg, where
+    # it is as accurate (row norm bound (1 - c)/sqrt(3) >= 0.29, theta = atan2(n . s, c) well
+    # conditioned); judged, like the threshold's other two mutants above
+    "geomloss/se3.py:251:19: - -> ": "the near-pi branch is accurate from 60 deg on too",
+    # k1b = ~k0b & (d1 >= d2): at a tie of d1 and d2 (both largest) either row gives the axis
+    "geomloss/se3.py:262:21: >= -> >": "at a tie either largest row of S gives the axis",
+    # the row substituted outside the near-pi branch, (1, 1, 1) * nm_pi: any sign pattern has
+    # the same norm, and v only enters through terms multiplied by m_pi = 0 there
+    "geomloss/se3.py:266:39: + -> -": "the substituted row's sign pattern, weight 0",
+    "geomloss/se3.py:267:39: + -> -": "the substituted row's sign pattern, weight 0",
+    "geomloss/se3.py:268:39: + -> -": "the substituted row's sign pattern, weight 0",
+    # sign = 1 - 2 (dot < 0): at dot == 0 (theta = pi exactly) both +-pi n are logarithms; with
+    # `dot < 1` the sign is -1 on the whole near-pi branch (|dot| = sin theta <= 0.87), and then
+    # theta = atan2(-dot, c) and n = -v/|v| flip together: theta n is the same, exactly (atan2
+    # is odd in its first argument, signed zeros included)
+    "geomloss/se3.py:272:24: < -> <=": "at theta = pi both signs are logarithms",
+    "geomloss/se3.py:272:26: 0 -> 1": "theta and the axis change sign together",
+    # (dot * sign): sign is exactly +-1, so dot / sign == dot * sign
+    "geomloss/se3.py:279:42: * -> /": "division by +-1 is multiplication by it",
+    # The last series terms changed in their last digits move the result below the dtype's
+    # resolution: D's x**4 term (x < 0.1) by at most 4.4e-20 against an ulp of 1.4e-17 of
+    # D = 1/12; theta / sin theta's y**4 term (y = sin^2 < 1e-3 in float64, < 0.05 in float32)
+    # by at most 3 % of 3.0e-14 (float64: <= 4 ulps, at the switch only) / of 1.9e-7 (float32:
+    # 0.05 ulp). Judged: a test of 4 ulps at the switch would flake on rounding.
+    "geomloss/se3.py:108:87: 47900160 -> 47900161": "below float64's resolution of D",
+    "geomloss/se3.py:281:67: 35 -> 35.35": "below the resolution of theta / sin theta",
+    "geomloss/se3.py:281:67: 35 -> 36": "at most 4 ulps, at the switch only",
+    "geomloss/se3.py:281:72: 1152 -> 1153": "below the resolution of theta / sin theta",
+    "geomloss/se3.py:281:72: 1152 -> 1163.52": "below the resolution of theta / sin theta",
+    # _matrix_to_euler: lock = cy2 < eps**2; at cy2 == eps**2 exactly cy = eps is the rounding
+    # of R's own entries, so R determines only rx +- rz there and either branch is as good as
+    # the data (ry = pi/2 within eps both ways); one value of cy2, judged
+    "geomloss/se3.py:479:15: < -> <=": "at the lock threshold R fixes only rx +- rz",
+    # eps**2.02 moves the threshold to cy < 0.7 eps: the cy between 0.7 eps and eps are the
+    # same rounding level of R's entries (judged likewise)
+    "geomloss/se3.py:479:45: 2 -> 2.02": "the lock threshold within R's rounding",
     # _safe_normalize only ever sees t = T_st[..., :3, 3] of a T_st checked to be (B, 4, 4), a
     # (B, 3) tensor, whose dim 1 is its dim -1
     "geomloss/epipolar.py:53:24: - -> ": "sum(1) of the (B, 3) translations is sum(-1)",

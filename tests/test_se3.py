@@ -454,6 +454,31 @@ def test_matrix_to_euler_gimbal_lock(dtype):
     assert torch.isfinite(g).all()
 
 
+def test_matrix_to_euler_locks_below_rounding():
+    # cy within R's rounding (here 3e-17 of noise on the entries cy scales): only rx +- rz is
+    # defined, and reading rx from (-R12, R22), which are noise, would not reproduce R (kills
+    # eps**2 -> eps**3 in the lock threshold)
+    R = se3.euler_to_matrix(_t([[0.3, PI / 2, -0.4], [-1.0, -PI / 2, 2.0]], torch.float64))
+    noisy = R.clone()
+    for i, j, e in ((0, 0, 3e-17), (0, 1, -2e-17), (1, 2, 3e-17), (2, 2, -3e-17)):
+        noisy[:, i, j] = e
+    back = se3._matrix_to_euler(noisy)
+    assert (se3.euler_to_matrix(back) - noisy).abs().max().item() < 1e-14
+
+
+@pytest.mark.parametrize("delta", [1e-8, 1e-10])
+def test_matrix_to_euler_just_off_gimbal_lock_is_not_locked(delta):
+    # cy = sin(delta) is far above float64's rounding: the generic branch reproduces R to
+    # rounding, where the locked one (ry = pi/2, rz = 0) would be off by about delta (kills
+    # eps**2 -> eps * 2 in the lock threshold, which locks every cy below 2e-8)
+    a = _t([[0.3, PI / 2 - delta, -0.4], [-1.0, -(PI / 2 - delta), 2.0]], torch.float64)
+    R = se3.euler_to_matrix(a)
+    back = se3.matrix_to_pose_vec(se3.pose_vec_to_matrix(
+        torch.cat([torch.zeros_like(a), a], -1), rotation="euler"), rotation="euler")[..., 3:]
+    assert (se3.euler_to_matrix(back) - R).abs().max().item() < 1e-14
+    assert (back - a).abs().max().item() < 1e-12
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 @given(seed=seeds, shape=shapes)
 def test_triplet_pose(dtype, seed, shape):
@@ -633,7 +658,10 @@ def test_se3_bad_inputs():
         se3.matrix_to_pose_vec(torch.eye(4), rotation="xyz")
     with pytest.raises(ValueError, match=r"T_12: expected shape"):
         se3.triplet_pose(torch.eye(3), torch.eye(4))
-    with pytest.raises(ValueError, match="T_32: expected leading dims broadcastable"):
+    # the message gives T_12's leading dims exactly (kills [:-2] -> [:2], [:-3])
+    want = (r"^T_32: expected leading dims broadcastable with T_12's \(2,\), "
+            r"got shape \(3, 4, 4\)$")
+    with pytest.raises(ValueError, match=want):
         se3.triplet_pose(torch.eye(4).expand(2, 4, 4), torch.eye(4).expand(3, 4, 4))
     with pytest.raises(TypeError, match="T_32"):
         se3.triplet_pose(torch.eye(4), torch.eye(4, dtype=torch.float64))
@@ -646,6 +674,11 @@ def test_transform_points_broadcast_error_names_both_leading_shapes():
     want = r"X_b: expected leading dims broadcastable with T_ab's \(3, 2\), got shape \(4, 5, 3\)$"
     with pytest.raises(ValueError, match=want):
         se3.transform_points(T, torch.zeros(4, 5, 3))
+    # one leading dim: the shape without the 4 x 4 is not its first two entries either (kills
+    # [:-2] -> [:2], which a 4-d T_ab cannot tell apart)
+    want = r"X_b: expected leading dims broadcastable with T_ab's \(2,\), got shape \(3, 5, 3\)$"
+    with pytest.raises(ValueError, match=want):
+        se3.transform_points(torch.eye(4).expand(2, 4, 4), torch.zeros(3, 5, 3))
 
 
 # --------------------------------------------------------------------------------------------
@@ -748,6 +781,12 @@ def test_pose_from_axis_angle_bad_inputs():
         se3.pose_from_axis_angle(w.numpy(), t)
     with pytest.raises(ValueError, match="translation: expected leading dims broadcastable"):
         se3.pose_from_axis_angle(w, torch.zeros(3, 3))
+    # the message gives axis_angle's whole leading shape (kills [:-1] -> [:1], [:0], [:-2],
+    # which a 2-d axis_angle cannot tell apart)
+    want = (r"^translation: expected leading dims broadcastable with axis_angle's \(2, 3\), "
+            r"got shape \(4, 3\)$")
+    with pytest.raises(ValueError, match=want):
+        se3.pose_from_axis_angle(torch.zeros(2, 3, 3), torch.zeros(4, 3))
     with pytest.raises(TypeError, match="invert"):
         se3.pose_from_axis_angle(w, t, invert=1)
 
@@ -860,15 +899,55 @@ def test_so3_log_series_up_to_the_switch(dtype):
 
 
 @pytest.mark.parametrize("axis", [(2.0, -1.0, 1.0), (2.0, 0.0, -1.0), (-1.0, 2.0, 1.0),
-                                  (1.0, 1.0, 2.0)])
+                                  (1.0, 1.0, 2.0), (1.0, 2.0, -1.0), (0.0, 0.0, 1.0),
+                                  (0.0, 1.0, 0.0)])
 @pytest.mark.parametrize("theta", [2.2, 3.0, PI - 1e-6])
 def test_so3_log_near_pi_reads_one_row_of_the_symmetric_part(axis, theta) -> None:
     """Near pi the axis is the row of (R + R^T)/2 - cI = (1 - c) n n^T with the largest
     diagonal entry. Any mix of its rows is parallel to n too, except where the mix cancels:
-    these axes make the sums row0 + row1 - row2 (n = (2, -1, 1)) and row0 + 2 row2
-    (n = (2, 0, -1)) vanish, so reading anything but the one row gives no axis at all."""
+    these axes make the sums row0 + row1 - row2 (n = (2, -1, 1)), row0 + 2 row2
+    (n = (2, 0, -1)) and row1 + 2 row2 (n = (1, 2, -1)) vanish, so reading anything but the one
+    row gives no axis at all. About a coordinate axis two diagonal entries tie at exactly 0
+    and their rows vanish: only the largest one's row is an axis."""
     n = np.asarray(axis) / np.linalg.norm(axis)
     R = Rotation.from_rotvec(theta * n).as_matrix()
     w = se3.so3_log(torch.tensor(R, dtype=torch.float64)).numpy()
     assert np.isfinite(w).all()
     np.testing.assert_allclose(w, ref.so3_log_ref(R), rtol=0, atol=1e-8)
+
+
+# The series are exactly the five-term Taylor polynomials, to rounding (mutation kills: a
+# coefficient changed in its last digits, `1 / 1209600` -> `1 / 1209601`, moves D by 8e-15
+# relative at theta**2 = 0.1, far below the truncation tolerance above but 37 ulps off the
+# polynomial), and from the switch on the closed forms are used (`<` -> `<=` at the switch
+# would take the series there, 2.5e-13 off sin t / t in float64).
+def _polynomial(coefficient, x: float, terms: int = 5) -> Fraction:
+    return _taylor(coefficient, x, terms)
+
+
+def test_se3_series_are_the_truncated_taylor_polynomials():
+    theta2 = torch.linspace(0.05, 0.1, 41, dtype=torch.float64)[:-1]
+    sw = se3._Switch(theta2)
+    assert bool(sw.m.all())
+    a, b, c = se3._abc(sw)
+    got = {"A": a, "B": b, "C": c, "D": se3._vinv_coefficient(sw)}
+    eps = torch.finfo(torch.float64).eps
+    for name, coefficient in (("A", _a_k), ("B", _b_k), ("C", _c_k), ("D", _d_k)):
+        for x, value in zip(theta2.tolist(), got[name].tolist(), strict=True):
+            want = _polynomial(coefficient, x)
+            assert abs(Fraction(value) - want) <= 4 * eps * abs(want), (name, x, value)
+
+
+def test_se3_closed_forms_from_the_switch_on():
+    switch = se3._theta2_switch(torch.float64)
+    theta2 = torch.tensor([switch, switch * (1 + 1e-9)], dtype=torch.float64)
+    sw = se3._Switch(theta2)
+    assert not bool(sw.m.any())
+    a, b, _ = se3._abc(sw)
+    eps = torch.finfo(torch.float64).eps
+    for name, values, coefficient in (("A", a, _a_k), ("B", b, _b_k)):
+        for x, value in zip(theta2.tolist(), values.tolist(), strict=True):
+            want = _taylor(coefficient, x)
+            # the closed forms are exact to a few ulps here; the series are 5e-14 (B) to
+            # 2.5e-13 (A) off
+            assert abs(Fraction(value) - want) <= 8 * eps * abs(want), (name, x, value)
