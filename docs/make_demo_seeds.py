@@ -52,8 +52,16 @@ def main(folders: list[str]) -> str:
             ref = cols[2][1](r, part, key)
             lines.append(f"| {label.split(' ↓')[0]} ÷ trivial | {tag} | " + " | ".join(
                 f"{fn(r, part, key) / ref:.2f}" for _, fn in cols[:2]) + " | 1 |")
-    walls = ", ".join(f"seed {s}: {r['wall_s']:.0f} s" for s, r in runs)
-    text = "\n".join(lines) + f"\n\nDemo wall time per run (shared machine): {walls}.\n"
+    def trained(r: dict, row: str) -> float:
+        t = r["results"][row]["train"]
+        return t["steps"] * t["seconds_per_step"]
+
+    # A demo that found its rows' runs finished only evaluates them: its wall time is not the
+    # training's, so each row's own training time is given too.
+    walls = "; ".join(f"seed {s}: demo {r['wall_s']:.0f} s, training baseline "
+                      f"{trained(r, 'baseline'):.0f} s / full {trained(r, 'mask'):.0f} s"
+                      for s, r in runs)
+    text = "\n".join(lines) + f"\n\nWall times (shared machine): {walls}.\n"
     Path("docs/study/demo_seeds.md").write_text(text)
     return text
 
