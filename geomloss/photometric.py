@@ -16,7 +16,7 @@ from typing import NamedTuple
 import torch
 import torch.nn.functional as F
 
-from geomloss._checks import check_choice, check_mask, check_tensor
+from geomloss._checks import HALF_DTYPES, check_choice, check_mask, check_tensor
 
 __all__ = ["ssim", "photometric_error", "smoothness_loss", "masked_mean"]
 
@@ -57,7 +57,8 @@ def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Te
 
     Returns:
         the SSIM map ``(B, C, H, W)``, or ``(B, C, H − 2, W − 2)`` for ``"valid"`` (empty for
-        ``B = 0``).
+        ``B = 0``). float16 / bfloat16 inputs are computed in float32 and returned in their
+        dtype (float16's ``x²`` overflows from ``|x| = 256``).
 
     Example:
         >>> x = torch.rand(2, 3, 8, 10)
@@ -75,6 +76,8 @@ def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Te
         raise ValueError(
             f"x: padding={padding!r} needs H, W >= {need}, got shape {tuple(x.shape)}"
         )
+    if x.dtype in HALF_DTYPES:  # float16's E[x^2] overflows from |x| = 256: use float32
+        return ssim(x.float(), y.float(), padding).to(x.dtype)
     return _ssim_with_target(_target_moments(x, padding), y, padding)
 
 

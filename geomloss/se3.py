@@ -17,13 +17,16 @@ symmetric part of ``R`` (the pytorch3d / Sophus column method). See the docs pag
 
 Speed: every map is computed entry by entry on contiguous ``(...,)`` planes with one transposing
 copy in and out, no Python loops over the batch and no host synchronisation.
+
+float16 / bfloat16: `so3_exp`, `so3_log`, `pose_vec_to_matrix` and `matrix_to_pose_vec` compute in
+float32 and return the input's dtype (float16's squares overflow from 256).
 """
 
 from __future__ import annotations
 
 import torch
 
-from geomloss._checks import check_choice, check_tensor
+from geomloss._checks import HALF_DTYPES, check_choice, check_tensor
 
 __all__ = [
     "so3_exp",
@@ -197,6 +200,8 @@ def so3_exp(omega: torch.Tensor) -> torch.Tensor:
                 [0., 0., 1.]])
     """
     check_tensor(omega, "omega", ("...", 3))
+    if omega.dtype in HALF_DTYPES:  # float16's theta**2 overflows from 256 rad: use float32
+        return so3_exp(omega.float()).to(omega.dtype)
     wx, wy, wz = _planes(omega, 1)
     theta2 = wx * wx + wy * wy + wz * wz
     a, b = _abc(_Switch(theta2), need_c=False)
@@ -239,6 +244,8 @@ def so3_log(R: torch.Tensor) -> torch.Tensor:
         tensor([ 0.1000, -0.2000,  0.3000], dtype=torch.float64)
     """
     check_tensor(R, "R", ("...", 3, 3))
+    if R.dtype in HALF_DTYPES:  # float16's squared entries overflow from 256: use float32
+        return so3_log(R.float()).to(R.dtype)
     return _interleave(_so3_log_entries(_planes(R, 2)), (3,))
 
 
@@ -277,8 +284,10 @@ def _so3_log_entries(r: Entries) -> Entries:
     # small angles the substituted sin is 1, and generic angles have |s| > 0.
     rs = (y * m_gen + (1 - m_gen)).sqrt()
     theta = torch.atan2(rs * nm_pi + (dot * sign) * m_pi, c)
-    # omega = theta / sin(theta) * s (small: the series of asin(y)/y in y = sin^2 theta).
-    f_s = 1 + y * ((1 / 6) + y * ((3 / 40) + y * ((5 / 112) + y * (35 / 1152))))
+    # omega = theta / sin(theta) * s (small: the series of asin(y)/y in y = sin^2 theta). The
+    # series sees 0 where it is not selected: y**4 overflows float32 for |R| ~ 1e6 (0 * inf).
+    ys = y * m_small
+    f_s = 1 + ys * ((1 / 6) + ys * ((3 / 40) + ys * ((5 / 112) + ys * (35 / 1152))))
     f = f_s * m_small + (theta / rs) * m_gen
     # omega = theta * n near pi, n = sign * v / |v|.
     g = theta * (sign * inv) * m_pi
@@ -516,6 +525,8 @@ def pose_vec_to_matrix(vec: torch.Tensor, rotation: str = "axis_angle") -> torch
     """
     check_tensor(vec, "vec", ("...", 6))
     check_choice(rotation, "rotation", _ROTATIONS)
+    if vec.dtype in HALF_DTYPES:
+        return pose_vec_to_matrix(vec.float(), rotation).to(vec.dtype)
     tx, ty, tz, r0, r1, r2 = _planes(vec, 1)
     if rotation == "axis_angle":
         theta2 = r0 * r0 + r1 * r1 + r2 * r2
@@ -547,6 +558,8 @@ def matrix_to_pose_vec(T: torch.Tensor, rotation: str = "axis_angle") -> torch.T
     """
     check_tensor(T, "T", ("...", 4, 4))
     check_choice(rotation, "rotation", _ROTATIONS)
+    if T.dtype in HALF_DTYPES:
+        return matrix_to_pose_vec(T.float(), rotation).to(T.dtype)
     R = T[..., :3, :3]
     r = so3_log(R) if rotation == "axis_angle" else _matrix_to_euler(R)
     return torch.cat((T[..., :3, 3], r), dim=-1)

@@ -398,3 +398,16 @@ def test_numpy_arguments_are_type_errors_naming_them():
     for name, call in calls.items():
         with pytest.raises(TypeError, match=f"^{name}: "):
             call()
+
+
+def test_ssim_of_half_precision_is_computed_in_float32():
+    # float16's x**2 overflows from |x| = 256: E[x^2] - mu^2 was inf - inf (found by the fuzz
+    # test). Half inputs are computed in float32 and cast back.
+    g = torch.Generator().manual_seed(0)
+    x, y = torch.rand(1, 3, 6, 7, generator=g), torch.rand(1, 3, 6, 7, generator=g)
+    for half in (torch.float16, torch.bfloat16):
+        for scale in (1.0, 300.0):
+            got = ssim(x.to(half) * scale, y.to(half) * scale)
+            assert got.dtype == half and not torch.isnan(got).any()
+            want = ssim((x.to(half) * scale).float(), (y.to(half) * scale).float()).to(half)
+            assert torch.equal(got, want)

@@ -951,3 +951,27 @@ def test_se3_closed_forms_from_the_switch_on():
             # the closed forms are exact to a few ulps here; the series are 5e-14 (B) to
             # 2.5e-13 (A) off
             assert abs(Fraction(value) - want) <= 8 * eps * abs(want), (name, x, value)
+
+
+def test_half_precision_maps_compute_in_float32():
+    # float16's squares overflow from 256: theta**2 of a 1000 rad rotation vector was inf, and
+    # sin(inf) NaN (found by the fuzz test). Half inputs are mapped in float32 and cast back.
+    omega = torch.tensor([[-1000.0, 3.0, 0.5], [0.1, -0.2, 0.3]])
+    vec = torch.cat([torch.ones(2, 3), omega], -1)
+    for half in (torch.float16, torch.bfloat16):
+        for fn, x in ((se3.so3_exp, omega), (se3.pose_vec_to_matrix, vec),
+                      (se3.so3_log, se3.so3_exp(omega) * 300),
+                      (se3.matrix_to_pose_vec, se3.pose_vec_to_matrix(vec) * 300)):
+            got = fn(x.to(half))
+            assert got.dtype == half and torch.isfinite(got).all(), fn.__name__
+            assert torch.equal(got, fn(x.to(half).float()).to(half)), fn.__name__
+
+
+def test_so3_log_of_huge_entries_is_finite():
+    # The small-angle series saw sin^2 unsubstituted: y**4 overflows float32 at entries ~1e6 and
+    # 0 * inf made the generic branch's result NaN (found by the fuzz test).
+    R = se3.so3_exp(torch.tensor([[0.4, -0.2, 0.1], [2.9, 0.1, 0.0]])) * 1e6
+    R.requires_grad_()
+    w = se3.so3_log(R)
+    (g,) = torch.autograd.grad(w.sum(), R)
+    assert torch.isfinite(w).all() and torch.isfinite(g).all()
