@@ -339,8 +339,6 @@ def _multiview_errors(
         (image_1, depth_1, image_3, depth_3, T_31, moments[0]),
         (image_3, depth_3, image_1, depth_1, se3_inverse(T_31), moments[1]),
     ):
-        # One geometry for both maps; an image that needs no gradient is sampled apart from the
-        # depth, so that its input gradient is never computed.
         if mom is None:
             mom = _target_moments(I_t, "reflect")
         if not depth_part:
@@ -348,6 +346,8 @@ def _multiview_errors(
             l1, dssim = _photometric_maps(mom, I_t, image_warp.image, "reflect")
             out.append((alpha * l1 + (1 - alpha) * dssim, image_warp.valid))
             continue
+        # One geometry for both maps; an image that needs no gradient is sampled apart from the
+        # depth, so that its input gradient is never computed.
         warp = warp_image_and_depth(I_s, D_s, D_t, T_st, K)
         if variant == "mean_aligned":
             depth_err = (D_t - warp.depth).abs()
