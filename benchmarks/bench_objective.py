@@ -8,6 +8,8 @@ against the depth network that produces its input.
   mask, the paper's method, printed as ``full``); the increments show what each term costs;
 * ``full_projected``: ``full`` with ``depth_variant="projected"`` (the consistency terms'
   exact depth comparison, the one the demo trains with);
+* ``full_demo``: ``full_projected`` with the multi-view term's photometric part only
+  (``multiview_depth_part=False``): the demo's full objective;
 * ``multiview_term``: `geomloss.consistency.multiview_consistency_loss` alone (its two
   directions 1←3 and 3←1, each an inverse warp with photometric error, SSIM and depth error), to
   compare with the whole ``baseline``: it is the same amount of view synthesis;
@@ -111,6 +113,8 @@ def run(
     cases = {_LABELS.get(row, row): _objective_step(ABLATIONS[row], x) for row in ABLATIONS}
     cases["full_projected"] = _objective_step(replace(ABLATIONS["mask"],
                                                       depth_variant="projected"), x)
+    cases["full_demo"] = _objective_step(replace(ABLATIONS["mask"], depth_variant="projected",
+                                                 multiview_depth_part=False), x)
     cases["multiview_term"] = _multiview_step(x)
     if network:
         cases["resnet18"] = _network_step(x, dev)
@@ -154,6 +158,8 @@ def main(argv: list[str] | None = None) -> None:
             f"{'OK' if r2 <= 0.25 else 'MISSED'})")
     say(f"full_projected / baseline = {med['full_projected'] / med['baseline']:.2f}x "
         f"(p10 {p10['full_projected'] / p10['baseline']:.2f}x)")
+    say(f"full_demo / baseline = {med['full_demo'] / med['baseline']:.2f}x "
+        f"(p10 {p10['full_demo'] / p10['baseline']:.2f}x; the demo's full objective)")
     say(f"multiview term alone / baseline = {med['multiview_term'] / med['baseline']:.2f}x "
         "(full / baseline is at least about 1 + this)")
     R.write_section("bench_objective", "Objective (`bench_objective.py`)", say.text(),
