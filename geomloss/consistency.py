@@ -24,7 +24,7 @@ from geomloss.photometric import (
     masked_mean,
 )
 from geomloss.se3 import se3_inverse
-from geomloss.warp import inverse_warp, warp_image_and_depth
+from geomloss.warp import ImageDepthWarp, WarpResult, inverse_warp, warp_image_and_depth
 
 __all__ = [
     "normalize_depth",
@@ -339,20 +339,20 @@ def _multiview_errors(
         (image_1, depth_1, image_3, depth_3, T_31, moments[0]),
         (image_3, depth_3, image_1, depth_1, se3_inverse(T_31), moments[1]),
     ):
+        depth_err: torch.Tensor | float = 0.0
+        if not depth_part:
+            warp: WarpResult | ImageDepthWarp = inverse_warp(I_s, D_t, T_st, K)
+        else:
+            # One geometry for both maps; an image that needs no gradient is sampled apart from
+            # the depth, so that its input gradient is never computed.
+            both = warp_image_and_depth(I_s, D_s, D_t, T_st, K)
+            if variant == "mean_aligned":
+                depth_err = (D_t - both.depth).abs()
+            else:
+                depth_err = _projected_error(both.depth, both.projected_depth, both.valid)
+            warp = both
         if mom is None:
             mom = _target_moments(I_t, "reflect")
-        if not depth_part:
-            image_warp = inverse_warp(I_s, D_t, T_st, K)
-            l1, dssim = _photometric_maps(mom, I_t, image_warp.image, "reflect")
-            out.append((alpha * l1 + (1 - alpha) * dssim, image_warp.valid))
-            continue
-        # One geometry for both maps; an image that needs no gradient is sampled apart from the
-        # depth, so that its input gradient is never computed.
-        warp = warp_image_and_depth(I_s, D_s, D_t, T_st, K)
-        if variant == "mean_aligned":
-            depth_err = (D_t - warp.depth).abs()
-        else:
-            depth_err = _projected_error(warp.depth, warp.projected_depth, warp.valid)
         l1, dssim = _photometric_maps(mom, I_t, warp.image, "reflect")
         out.append((alpha * l1 + (1 - alpha) * dssim + depth_err, warp.valid))
     return out
