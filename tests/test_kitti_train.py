@@ -412,6 +412,21 @@ def test_nan_images_do_not_poison_batchnorm(tiny, tmp_path, monkeypatch) -> None
     assert bad == []
 
 
+def test_tensorboard_images_leave_the_model_as_it_was(tiny, tmp_path) -> None:
+    # The logged disparity is a train-mode forward pass (what the loss sees), which updates the
+    # BatchNorm running statistics with one image: logging must not change the trained model.
+    common = ("--config", "baseline", "--steps", "3", "--no-augment")
+    train_mod.train(train_mod.parse_args(_args(tiny["dump"], tmp_path / "quiet", *common,
+                                               "--no-tensorboard")))
+    train_mod.train(train_mod.parse_args(_args(tiny["dump"], tmp_path / "logged", *common,
+                                               "--image-every", "1")))
+    assert list((tmp_path / "logged" / "tb").iterdir())  # the images were logged
+    quiet, logged = (torch.load(tmp_path / r / "checkpoint.pt", weights_only=True)["model"]
+                     for r in ("quiet", "logged"))
+    changed = [k for k, v in quiet.items() if not torch.equal(v, logged[k])]
+    assert changed == []
+
+
 def test_summary_written_when_stopped_by_nonfinite_steps(tiny, tmp_path, monkeypatch) -> None:
     monkeypatch.setattr(train_mod, "forward_losses", _poisoned(set(range(2, 100)), "loss"))
     out = tmp_path / "stop"

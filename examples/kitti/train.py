@@ -502,6 +502,18 @@ def _process_group(args: argparse.Namespace) -> tuple[torch.device, bool, int, i
     return device, True, dist.get_rank(), dist.get_world_size()
 
 
+def _copies(buffers: list[torch.Tensor]) -> list[torch.Tensor]:
+    """Copies of the model's buffers (BatchNorm running statistics), for `_restore`."""
+    return [b.detach().clone() for b in buffers]
+
+
+@torch.no_grad()
+def _restore(buffers: list[torch.Tensor], copies: list[torch.Tensor]) -> None:
+    """Put the buffers back as they were when `_copies` took ``copies``."""
+    for b, saved in zip(buffers, copies, strict=True):
+        b.copy_(saved)
+
+
 class Trainer:
     """One training run, monodepth2's ``Trainer``: built in ``__init__``, run by :meth:`train`.
 
@@ -669,7 +681,7 @@ class Trainer:
         for group in self.optimizer.param_groups:
             group["lr"] = learning_rate(a, step)
         self.bad_matches += sum(batch.get("nonfinite_matches", []))
-        saved_buffers = [b.detach().clone() for b in self.buffers]
+        saved_buffers = _copies(self.buffers)
         losses = forward_losses(self.net, cfg, batch)
         self.optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
@@ -691,9 +703,7 @@ class Trainer:
             self._average(step)
         else:
             self.optimizer.zero_grad(set_to_none=True)
-            with torch.no_grad():
-                for b, saved in zip(self.buffers, saved_buffers, strict=True):
-                    b.copy_(saved)
+            _restore(self.buffers, saved_buffers)
             self.skipped += 1
             self.in_a_row += 1
         self.step_count += 1
@@ -767,8 +777,12 @@ class Trainer:
                 self.writer.add_scalar(f"loss/{k}" if k != "grad_norm" else k, v, step)
             self.writer.add_scalar("skipped_nonfinite", self.skipped, step)
         if step % a.image_every == 0 or step == 1:
+            # The disparity the loss sees (train mode); that forward pass would also move the
+            # BatchNorm running statistics by one image, so they are put back.
+            saved_buffers = _copies(self.buffers)
             with torch.no_grad():
                 disp = self.model.depth.forward_disp(batch["images"][:1, 1])[0][0, 0]
+            _restore(self.buffers, saved_buffers)
             self.writer.add_image("disparity/target", _colormap(disp), step)
             self.writer.add_image("image/target", batch["images"][0, 1].cpu(), step)
 
