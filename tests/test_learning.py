@@ -13,12 +13,14 @@ hold?" says what each needed and what that says about training networks):
 from __future__ import annotations
 
 import os
+import subprocess
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from examples.kitti.ladder import (
     free_depth,
@@ -28,7 +30,9 @@ from examples.kitti.ladder import (
     pose_errors,
     scaled_abs_rel,
 )
-from geomloss.objective import ABLATIONS, snippet_losses
+from geomloss.objective import ABLATIONS
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _clean_drive(root: Path, frames: int, size: tuple[int, int]) -> Path:
@@ -117,44 +121,46 @@ def test_ssim_shortens_the_forward_step(clean_small: Path) -> None:
 @pytest.mark.skipif(not os.environ.get("GEOMLOSS_TEST_SLOW"),
                     reason="minutes of training; set GEOMLOSS_TEST_SLOW=1")
 def test_rung_c_networks_overfit_eight_snippets(tmp_path: Path) -> None:
-    """The demo's networks and objective, trained on 8 clean snippets and scored on them."""
-    from examples.kitti.models import build_model
+    """The demo's training of its baseline row (`examples.kitti.demo.train_command` with the
+    demo's defaults: networks, objective, optimiser, schedule, image size) on 8 clean snippets,
+    scored on their own target frames. Beside it, what the objective itself identifies on the
+    same frames: rung (a)'s scheme (plane sweep and refinement, the true poses) at the training
+    size, which a network trained on the objective is not expected to beat."""
+    from examples.kitti import demo
+    from examples.kitti.checkpoint import load_checkpoint
+    from examples.kitti.dataset import read_rgb
+    from examples.kitti.ladder import TRAIN_DRIVE
+    from examples.kitti.prepare import prepare, raw_snippets
+    from geomloss.pinhole import scale_intrinsics
 
-    steps = int(os.environ.get("GEOMLOSS_RUNG_C_STEPS", "1500"))
-    _clean_drive(tmp_path, 34, (32, 104))
-    s = load_snippets(tmp_path, [2 + 4 * k for k in range(8)])
-    torch.manual_seed(0)
-    model = build_model(18, num_scales=3, pose_channels="sfmlearner", depth_output="log",
-                        pose_scale=0.1)
-    opt = torch.optim.Adam(model.parameters(), lr=5e-4)
-    config = replace(ABLATIONS["baseline"], num_scales=3)
-    g = torch.Generator().manual_seed(0)
-    model.train()
-    for _ in range(steps):
-        idx = torch.randperm(8, generator=g)[:2]
-        depths, T_12, T_32 = model(s["images"][idx])
-        loss = snippet_losses(config, s["images"][idx], depths, T_12, T_32, s["K"][idx])["total"]
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    model.eval()
+    args = demo._parser().parse_args(["--out", str(tmp_path)])
+    H, W = args.size
+    root = _clean_drive(tmp_path / "kitti", 34, tuple(args.gen_size))
+    targets = [2 + 4 * k for k in range(8)]
+    stems = {f"{t:010d}" for t in targets}
+    snippets = [sn for sn in raw_snippets(root / "raw")
+                if TRAIN_DRIVE in sn.paths[1] and sn.frames[1] in stems]
+    assert len(snippets) == 8
+    dump = tmp_path / "dump"
+    prepare(snippets, dump, height=H, width=W, workers=1, quiet=True)
+    run = tmp_path / "run"
+    subprocess.run(demo.train_command(args, "baseline", dump, run), check=True, cwd=REPO,
+                   env={**os.environ, "OMP_NUM_THREADS": "1"}, stdout=subprocess.DEVNULL)
+
+    s = load_snippets(root, targets)
+    paths = sorted(snippets, key=lambda sn: sn.frames[1])
+    images = torch.stack([torch.stack([read_rgb(p, H, W) for p in sn.paths]) for sn in paths])
+    model, _ = load_checkpoint(run / "checkpoint.pt")
     with torch.no_grad():
-        depth = model.depth(s["images"][:, 1])[0]
-    constant = scaled_abs_rel(torch.full_like(depth, 10.0), s["gt"])
+        depth = model.depth(images[:, 1])[0]
+    depth = F.interpolate(depth, size=s["gt"].shape[-2:], mode="bilinear", align_corners=False)
     err = scaled_abs_rel(depth, s["gt"])
-    print(f"rung (c): abs_rel {err:.4f} after {steps} steps (constant depth {constant:.4f})")
-    # Which minimum is lower: the objective with the true poses and source depths, once with the
-    # true target depth and once with the network's (median-scaled; the loss is scale-blind).
-    # Where the network's is lower, no optimiser of this loss can reach the bar.
-    ratio = s["gt"].flatten(1).median(1).values / depth.flatten(1).median(1).values
-    ours = s["depths"].clone()
-    ours[:, 1] = depth * ratio[:, None, None, None]
-    true_t = s["depths"][:, 1].mean(dim=(1, 2, 3))[:, None]
-    T_12, T_32 = s["T_12"].clone(), s["T_32"].clone()
-    T_12[:, :3, 3] /= true_t  # the normalised objective's translation unit: the target's mean
-    T_32[:, :3, 3] /= true_t  # depth
-    full = replace(config, num_scales=1)
-    truth = float(snippet_losses(full, s["images"], [s["depths"]], T_12, T_32, s["K"])["total"])
-    net = float(snippet_losses(full, s["images"], [ours], T_12, T_32, s["K"])["total"])
-    print(f"rung (c): total loss with true poses: true depth {truth:.4f}, network's {net:.4f}")
-    assert err <= 0.10, (err, constant)
+    constant = scaled_abs_rel(torch.full_like(depth, 10.0), s["gt"])
+    small = {**s, "images": images,
+             "K": scale_intrinsics(s["K"], W / s["gt"].shape[-1], H / s["gt"].shape[-2])}
+    best = free_depth(small, replace(ABLATIONS["baseline"], normalize_depth=False, beta=0.3))
+    best = F.interpolate(best, size=s["gt"].shape[-2:], mode="bilinear", align_corners=False)
+    floor = scaled_abs_rel(best, s["gt"])
+    print(f"rung (c): abs_rel {err:.4f} after {args.steps} steps at {H}x{W}; the objective's "
+          f"own best depth (rung (a)'s scheme, true poses) {floor:.4f}; constant {constant:.4f}")
+    assert err <= 0.10, (err, floor, constant)
