@@ -18,11 +18,15 @@ symmetric part of ``R`` (the pytorch3d / Sophus column method). See the docs pag
 Speed: every map is computed entry by entry on contiguous ``(...,)`` planes with one transposing
 copy in and out, no Python loops over the batch and no host synchronisation.
 
-float16 / bfloat16: `so3_exp`, `so3_log`, `pose_vec_to_matrix` and `matrix_to_pose_vec` compute in
-float32 and return the input's dtype (float16's squares overflow from 256).
+float16 / bfloat16: every function computes in float32 and returns the input's dtype, values and
+gradients (float16 keeps 3 significant digits, and its squares overflow from 256).
 """
 
 from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import TypeVar
 
 import torch
 
@@ -43,6 +47,27 @@ __all__ = [
 ]
 
 _ROTATIONS = ("axis_angle", "euler")
+
+_F = TypeVar("_F", bound=Callable[..., torch.Tensor])
+
+
+def _in_float32(fn: _F) -> _F:
+    """``fn`` computed in float32 when its tensor arguments all share one half dtype, its result
+    cast back to that dtype. Mixed dtypes go through unchanged, to ``fn``'s own checks."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: object, **kwargs: object) -> torch.Tensor:
+        dtypes = {a.dtype for a in (*args, *kwargs.values()) if isinstance(a, torch.Tensor)}
+        if len(dtypes) != 1 or not dtypes.issubset(HALF_DTYPES):
+            return fn(*args, **kwargs)
+
+        def up(a: object) -> object:
+            return a.float() if isinstance(a, torch.Tensor) else a
+
+        out = fn(*map(up, args), **{k: up(v) for k, v in kwargs.items()})
+        return out.to(dtypes.pop())
+
+    return wrapper  # type: ignore[return-value]
 
 
 # --------------------------------------------------------------------------------------------
@@ -176,6 +201,7 @@ def _pose_from_entries(
     return _interleave((*R[0:3], tx, *R[3:6], ty, *R[6:9], tz, o, o, o, one), (4, 4))
 
 
+@_in_float32
 def so3_exp(omega: torch.Tensor) -> torch.Tensor:
     r"""Rotation matrix of an axis-angle vector (Rodrigues' formula).
 
@@ -200,8 +226,6 @@ def so3_exp(omega: torch.Tensor) -> torch.Tensor:
                 [0., 0., 1.]])
     """
     check_tensor(omega, "omega", ("...", 3))
-    if omega.dtype in HALF_DTYPES:  # float16's theta**2 overflows from 256 rad: use float32
-        return so3_exp(omega.float()).to(omega.dtype)
     wx, wy, wz = _planes(omega, 1)
     theta2 = wx * wx + wy * wy + wz * wz
     a, b = _abc(_Switch(theta2), need_c=False)
@@ -215,6 +239,7 @@ def _log_switch(dtype: torch.dtype) -> float:
     return 1e-3 if dtype == torch.float64 else 0.05
 
 
+@_in_float32
 def so3_log(R: torch.Tensor) -> torch.Tensor:
     r"""Axis-angle vector of a rotation matrix, principal range $\|\omega\| \in [0, \pi]$.
 
@@ -244,8 +269,6 @@ def so3_log(R: torch.Tensor) -> torch.Tensor:
         tensor([ 0.1000, -0.2000,  0.3000], dtype=torch.float64)
     """
     check_tensor(R, "R", ("...", 3, 3))
-    if R.dtype in HALF_DTYPES:  # float16's squared entries overflow from 256: use float32
-        return so3_log(R.float()).to(R.dtype)
     return _interleave(_so3_log_entries(_planes(R, 2)), (3,))
 
 
@@ -299,6 +322,7 @@ def _so3_log_entries(r: Entries) -> Entries:
 # --------------------------------------------------------------------------------------------
 
 
+@_in_float32
 def se3_exp(xi: torch.Tensor) -> torch.Tensor:
     r"""Pose matrix of an se(3) tangent vector $\xi = [\rho, \omega]$.
 
@@ -340,6 +364,7 @@ def se3_exp(xi: torch.Tensor) -> torch.Tensor:
     return _pose_from_entries(R, tx, ty, tz)
 
 
+@_in_float32
 def se3_log(T: torch.Tensor) -> torch.Tensor:
     r"""se(3) tangent vector $[\rho, \omega]$ of a pose matrix (principal range).
 
@@ -378,6 +403,7 @@ def se3_log(T: torch.Tensor) -> torch.Tensor:
     return _interleave((px, py, pz, wx, wy, wz), (6,))
 
 
+@_in_float32
 def se3_inverse(T: torch.Tensor) -> torch.Tensor:
     r"""Closed-form inverse of a pose, $T^{-1} = [R^\top, -R^\top t]$.
 
@@ -403,6 +429,7 @@ def se3_inverse(T: torch.Tensor) -> torch.Tensor:
     return _pose_from_entries(Rt, ux, uy, uz)
 
 
+@_in_float32
 def transform_points(T_ab: torch.Tensor, X_b: torch.Tensor) -> torch.Tensor:
     r"""Map points from frame ``b`` into frame ``a``: $X_a = R X_b + t$.
 
@@ -439,6 +466,7 @@ def transform_points(T_ab: torch.Tensor, X_b: torch.Tensor) -> torch.Tensor:
 # --------------------------------------------------------------------------------------------
 
 
+@_in_float32
 def euler_to_matrix(angles: torch.Tensor) -> torch.Tensor:
     r"""Rotation matrix of Euler angles in SfMLearner's convention $R = R_x R_y R_z$.
 
@@ -502,6 +530,7 @@ def _matrix_to_euler(R: torch.Tensor) -> torch.Tensor:
     return torch.stack((rx, ry, rz), dim=-1)
 
 
+@_in_float32
 def pose_vec_to_matrix(vec: torch.Tensor, rotation: str = "axis_angle") -> torch.Tensor:
     r"""Pose matrix of a pose-network vector ``[tx, ty, tz, rx, ry, rz]`` (SfMLearner style).
 
@@ -525,8 +554,6 @@ def pose_vec_to_matrix(vec: torch.Tensor, rotation: str = "axis_angle") -> torch
     """
     check_tensor(vec, "vec", ("...", 6))
     check_choice(rotation, "rotation", _ROTATIONS)
-    if vec.dtype in HALF_DTYPES:
-        return pose_vec_to_matrix(vec.float(), rotation).to(vec.dtype)
     tx, ty, tz, r0, r1, r2 = _planes(vec, 1)
     if rotation == "axis_angle":
         theta2 = r0 * r0 + r1 * r1 + r2 * r2
@@ -537,6 +564,7 @@ def pose_vec_to_matrix(vec: torch.Tensor, rotation: str = "axis_angle") -> torch
     return _pose_from_entries(R, tx, ty, tz)
 
 
+@_in_float32
 def matrix_to_pose_vec(T: torch.Tensor, rotation: str = "axis_angle") -> torch.Tensor:
     r"""Inverse of `pose_vec_to_matrix`: ``[tx, ty, tz, rx, ry, rz]`` of a pose.
 
@@ -558,13 +586,12 @@ def matrix_to_pose_vec(T: torch.Tensor, rotation: str = "axis_angle") -> torch.T
     """
     check_tensor(T, "T", ("...", 4, 4))
     check_choice(rotation, "rotation", _ROTATIONS)
-    if T.dtype in HALF_DTYPES:
-        return matrix_to_pose_vec(T.float(), rotation).to(T.dtype)
     R = T[..., :3, :3]
     r = so3_log(R) if rotation == "axis_angle" else _matrix_to_euler(R)
     return torch.cat((T[..., :3, 3], r), dim=-1)
 
 
+@_in_float32
 def pose_from_axis_angle(
     axis_angle: torch.Tensor, translation: torch.Tensor, invert: bool = False
 ) -> torch.Tensor:
@@ -626,6 +653,7 @@ def pose_from_axis_angle(
     return se3_inverse(T) if invert else T
 
 
+@_in_float32
 def triplet_pose(T_12: torch.Tensor, T_32: torch.Tensor) -> torch.Tensor:
     r"""Chain the two relative poses of a 3-view snippet: $T_{31} = T_{32} T_{12}^{-1}$.
 

@@ -967,6 +967,45 @@ def test_half_precision_maps_compute_in_float32():
             assert torch.equal(got, fn(x.to(half).float()).to(half)), fn.__name__
 
 
+def test_every_map_computes_half_precision_in_float32():
+    # One rule for the whole module: float16 / bfloat16 inputs are computed in float32 and the
+    # result is returned in the input's dtype (float16 has 3 significant digits, and its
+    # squares overflow from 256), values and gradients.
+    g = torch.Generator().manual_seed(0)
+    xi = torch.randn(5, 6, generator=g)
+    T, T2 = se3.se3_exp(xi), se3.se3_exp(torch.randn(5, 6, generator=g))
+    X = torch.randn(5, 7, 3, generator=g)
+    cases = [
+        (se3.so3_exp, (xi[:, 3:],)), (se3.so3_log, (T[:, :3, :3],)), (se3.se3_exp, (xi,)),
+        (se3.se3_log, (T,)), (se3.se3_inverse, (T,)), (se3.transform_points, (T, X)),
+        (se3.euler_to_matrix, (xi[:, 3:],)), (se3.pose_vec_to_matrix, (xi,)),
+        (lambda v: se3.pose_vec_to_matrix(v, "euler"), (xi,)), (se3.matrix_to_pose_vec, (T,)),
+        (lambda m: se3.matrix_to_pose_vec(m, "euler"), (T,)),
+        (se3.pose_from_axis_angle, (xi[:, 3:], xi[:, :3])), (se3.triplet_pose, (T, T2)),
+    ]
+    for half in (torch.float16, torch.bfloat16):
+        for fn, args in cases:
+            low = [a.to(half).requires_grad_() for a in args]
+            got = fn(*low)
+            grads = torch.autograd.grad(got.float().sum(), low)
+            ref_in = [a.to(half).float().requires_grad_() for a in args]
+            want = fn(*ref_in).to(half)
+            want_grads = torch.autograd.grad(want.float().sum(), ref_in)
+            name = getattr(fn, "__name__", "lambda")
+            assert got.dtype == half and torch.equal(got, want), (name, half)
+            for a, b in zip(grads, want_grads, strict=True):
+                assert a.dtype == half and torch.equal(a, b.to(half)), (name, half)
+
+
+def test_half_precision_is_only_upcast_when_the_dtypes_agree():
+    # A float16 pose with a float32 one is a dtype mismatch, as before: named in the error.
+    T = torch.eye(4).expand(2, 4, 4)
+    with pytest.raises((TypeError, ValueError), match="T_32"):
+        se3.triplet_pose(T.half(), T)
+    with pytest.raises((TypeError, ValueError), match="X_b"):
+        se3.transform_points(T.half(), torch.zeros(2, 3, 3))
+
+
 def test_so3_log_of_huge_entries_is_finite():
     # The small-angle series saw sin^2 unsubstituted: y**4 overflows float32 at entries ~1e6 and
     # 0 * inf made the generic branch's result NaN (found by the fuzz test).
