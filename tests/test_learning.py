@@ -23,6 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from examples.kitti.ladder import (
+    cost_volume_loss,
     free_depth,
     free_poses,
     load_snippets,
@@ -30,7 +31,8 @@ from examples.kitti.ladder import (
     pose_errors,
     scaled_abs_rel,
 )
-from geomloss.objective import ABLATIONS
+from geomloss.objective import ABLATIONS, snippet_losses
+from geomloss.se3 import se3_inverse
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -118,6 +120,49 @@ def test_ssim_shortens_the_forward_step(clean_small: Path) -> None:
     assert ssim < l1 - 0.02 and abs(l1 - 1.0) < 0.02, (ssim, l1)
 
 
+def _normalised_truth(s: dict[str, torch.Tensor]) -> tuple[torch.Tensor, ...]:
+    """The target's true depth and the true poses in the normalised objective's unit (the
+    target's mean depth)."""
+    depth = s["depths"][:, 1]
+    mean = depth.mean(dim=(1, 2, 3))[:, None]
+    T_12, T_32 = s["T_12"].clone(), s["T_32"].clone()
+    T_12[:, :3, 3] /= mean
+    T_32[:, :3, 3] /= mean
+    return depth, T_12, T_32
+
+
+def test_cost_volume_target_agrees_with_the_truth(clean_small: Path) -> None:
+    # With the true poses the sweep's winner is near the true depth: the target is far smaller
+    # at the true depth than at a constant one, is blind to the depth's scale (the objective's
+    # normalisation), and pulls a constant depth with a finite gradient.
+    s = load_snippets(clean_small, [3, 7])
+    truth, T_12, T_32 = _normalised_truth(s)
+    const = torch.full_like(truth, 10.0, requires_grad=True)
+
+    def loss(d: torch.Tensor) -> torch.Tensor:
+        return cost_volume_loss(d, s["images"], T_12, T_32, s["K"])
+
+    at_truth, at_const = loss(truth), loss(const)
+    a, b = at_truth.item(), at_const.detach().item()
+    assert a < 0.5 * b, (a, b)
+    assert torch.equal(loss(truth * 7.0), at_truth)
+    (g,) = torch.autograd.grad(at_const, const)
+    assert torch.isfinite(g).all() and g.abs().sum() > 0
+
+
+def test_cost_volume_target_without_motion_is_zero() -> None:
+    # Zero motion over untextured frames: every plane costs the same, nothing beats the
+    # network's depth, and the target is 0 with a zero gradient (an empty mask, no NaN).
+    images = torch.full((1, 3, 3, 16, 40), 0.5)
+    K = torch.tensor([[20.0, 0.0, 19.5], [0.0, 20.0, 7.5], [0.0, 0.0, 1.0]]).expand(1, 3, 3)
+    T = torch.eye(4).expand(1, 4, 4)
+    depth = torch.rand(1, 1, 16, 40, generator=torch.Generator().manual_seed(0)) + 1
+    depth.requires_grad_()
+    loss = cost_volume_loss(depth, images, T, se3_inverse(T), K, planes=8)
+    (g,) = torch.autograd.grad(loss, depth)
+    assert loss.detach().item() == 0.0 and torch.equal(g, torch.zeros_like(g))
+
+
 @pytest.mark.skipif(not os.environ.get("GEOMLOSS_TEST_SLOW"),
                     reason="minutes of training; set GEOMLOSS_TEST_SLOW=1")
 def test_rung_c_networks_overfit_eight_snippets(tmp_path: Path) -> None:
@@ -164,3 +209,60 @@ def test_rung_c_networks_overfit_eight_snippets(tmp_path: Path) -> None:
     print(f"rung (c): abs_rel {err:.4f} after {args.steps} steps at {H}x{W}; the objective's "
           f"own best depth (rung (a)'s scheme, true poses) {floor:.4f}; constant {constant:.4f}")
     assert err <= 0.10, (err, floor, constant)
+
+
+@pytest.mark.skipif(not os.environ.get("GEOMLOSS_TEST_SLOW"),
+                    reason="minutes of training; set GEOMLOSS_TEST_SLOW=1")
+def test_rung_c_with_a_cost_volume_target(tmp_path: Path) -> None:
+    """Rung (c)'s networks, objective and optimiser settings (the demo's defaults), trained by a
+    plain loop (no augmentation) with `cost_volume_loss` added from step 200 (weight 0.1): the
+    global search that rung (a) needed, under the network's own poses. Scored against the
+    objective's own best depth of the same frames (rung (a)'s scheme, true poses)."""
+    from examples.kitti import demo
+    from examples.kitti.dataset import read_rgb
+    from examples.kitti.models import build_model
+    from geomloss.pinhole import scale_intrinsics
+
+    args = demo._parser().parse_args(["--out", str(tmp_path)])
+    H, W = args.size
+    root = _clean_drive(tmp_path / "kitti", 34, tuple(args.gen_size))
+    targets = [2 + 4 * k for k in range(8)]
+    s = load_snippets(root, targets)
+    frames = root / "raw" / "2011_09_26" / "2011_09_26_drive_0001_sync" / "image_02" / "data"
+    images = torch.stack([torch.stack([read_rgb(frames / f"{j:010d}.png", H, W)
+                                       for j in (t - 1, t, t + 1)]) for t in targets])
+    K = scale_intrinsics(s["K"], W / s["gt"].shape[-1], H / s["gt"].shape[-2])
+    torch.manual_seed(args.seed)
+    model = build_model(args.resnet, num_scales=args.num_scales, pose_channels=args.pose_channels,
+                        depth_output=args.depth_output, pose_scale=args.pose_scale,
+                        depth_downsample=args.depth_downsample, pose_net=args.pose_net)
+    config = replace(ABLATIONS["baseline"], num_scales=args.num_scales, alpha=args.alpha,
+                     beta=args.beta)
+    opt = torch.optim.Adam(model.parameters(), lr=args.lr)
+    g = torch.Generator().manual_seed(args.seed)
+    model.train()
+    for step in range(args.steps):
+        if step == round(args.lr_decay_at * args.steps):
+            for group in opt.param_groups:
+                group["lr"] = args.lr * 0.1  # train's --lr-decay
+        idx = torch.randperm(len(targets), generator=g)[: args.batch_size]
+        depths, T_12, T_32 = model(images[idx])
+        loss = snippet_losses(config, images[idx], depths, T_12, T_32, K[idx])["total"]
+        if step >= 200:
+            loss = loss + 0.1 * cost_volume_loss(depths[0][:, 1], images[idx], T_12, T_32,
+                                                 K[idx])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    model.eval()
+    with torch.no_grad():
+        depth = model.depth(images[:, 1])[0]
+    up = F.interpolate(depth, size=s["gt"].shape[-2:], mode="bilinear", align_corners=False)
+    err = scaled_abs_rel(up, s["gt"])
+    small = {**s, "images": images, "K": K}
+    best = free_depth(small, replace(ABLATIONS["baseline"], normalize_depth=False, beta=0.3))
+    best = F.interpolate(best, size=s["gt"].shape[-2:], mode="bilinear", align_corners=False)
+    floor = scaled_abs_rel(best, s["gt"])
+    print(f"rung (c) with the cost-volume target: abs_rel {err:.4f} after {args.steps} steps; "
+          f"the objective's own best depth {floor:.4f}")
+    assert err <= 1.25 * floor, (err, floor)
