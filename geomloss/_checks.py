@@ -12,8 +12,9 @@ needs a device-to-host synchronisation, and hot paths call it only with ``finite
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+import functools
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -29,6 +30,7 @@ __all__ = [
     "check_intrinsics",
     "HALF_DTYPES",
     "compute_dtype",
+    "in_compute_dtype",
     "as_float64",
 ]
 
@@ -192,6 +194,32 @@ def flatten_batch(x: torch.Tensor, event_dims: int) -> tuple[torch.Tensor, torch
 def compute_dtype(dtype: torch.dtype) -> torch.dtype:
     """The dtype a computation runs in: float32 for float16/bfloat16, else ``dtype`` itself."""
     return torch.float32 if dtype in HALF_DTYPES else dtype
+
+
+_F = TypeVar("_F", bound=Callable[..., torch.Tensor])
+
+
+def in_compute_dtype(fn: _F) -> _F:
+    """``fn`` run in the `compute_dtype` of its tensor arguments when they all share one dtype,
+    its result cast back to that dtype (values and gradients). Tensors of different dtypes go
+    through unchanged, to ``fn``'s own checks (which name the argument)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> torch.Tensor:
+        dtypes = {a.dtype for a in (*args, *kwargs.values()) if isinstance(a, torch.Tensor)}
+        if len(dtypes) != 1:
+            return fn(*args, **kwargs)
+        dtype = dtypes.pop()
+        run = compute_dtype(dtype)
+        if run == dtype:
+            return fn(*args, **kwargs)
+
+        def up(a: Any) -> Any:
+            return a.to(run) if isinstance(a, torch.Tensor) else a
+
+        return fn(*map(up, args), **{k: up(v) for k, v in kwargs.items()}).to(dtype)
+
+    return wrapper  # type: ignore[return-value]
 
 
 def check_intrinsics(K: torch.Tensor, name: str) -> None:

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import torch
 import torch.nn.functional as F
 
-from geomloss._checks import HALF_DTYPES, check_choice, check_mask, check_tensor
+from geomloss._checks import check_choice, check_mask, check_tensor, in_compute_dtype
 
 __all__ = ["ssim", "photometric_error", "smoothness_loss", "masked_mean"]
 
@@ -30,6 +30,7 @@ def _box3(t: torch.Tensor) -> torch.Tensor:
     return (rows[..., :-2] + rows[..., 1:-1] + rows[..., 2:]) * (1.0 / 9.0)
 
 
+@in_compute_dtype
 def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Tensor:
     r"""Structural similarity map on 3×3 box windows (paper Eqs. 2–3, printed typos corrected).
 
@@ -76,8 +77,6 @@ def ssim(x: torch.Tensor, y: torch.Tensor, padding: str = "reflect") -> torch.Te
         raise ValueError(
             f"x: padding={padding!r} needs H, W >= {need}, got shape {tuple(x.shape)}"
         )
-    if x.dtype in HALF_DTYPES:  # float16's E[x^2] overflows from |x| = 256: use float32
-        return ssim(x.float(), y.float(), padding).to(x.dtype)
     return _ssim_with_target(_target_moments(x, padding), y, padding)
 
 

@@ -24,13 +24,9 @@ gradients (float16 keeps 3 significant digits, and its squares overflow from 256
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable
-from typing import TypeVar
-
 import torch
 
-from geomloss._checks import HALF_DTYPES, check_choice, check_tensor
+from geomloss._checks import check_choice, check_tensor, in_compute_dtype
 
 __all__ = [
     "so3_exp",
@@ -47,27 +43,6 @@ __all__ = [
 ]
 
 _ROTATIONS = ("axis_angle", "euler")
-
-_F = TypeVar("_F", bound=Callable[..., torch.Tensor])
-
-
-def _in_float32(fn: _F) -> _F:
-    """``fn`` computed in float32 when its tensor arguments all share one half dtype, its result
-    cast back to that dtype. Mixed dtypes go through unchanged, to ``fn``'s own checks."""
-
-    @functools.wraps(fn)
-    def wrapper(*args: object, **kwargs: object) -> torch.Tensor:
-        dtypes = {a.dtype for a in (*args, *kwargs.values()) if isinstance(a, torch.Tensor)}
-        if len(dtypes) != 1 or not dtypes.issubset(HALF_DTYPES):
-            return fn(*args, **kwargs)
-
-        def up(a: object) -> object:
-            return a.float() if isinstance(a, torch.Tensor) else a
-
-        out = fn(*map(up, args), **{k: up(v) for k, v in kwargs.items()})
-        return out.to(dtypes.pop())
-
-    return wrapper  # type: ignore[return-value]
 
 
 # --------------------------------------------------------------------------------------------
@@ -201,7 +176,7 @@ def _pose_from_entries(
     return _interleave((*R[0:3], tx, *R[3:6], ty, *R[6:9], tz, o, o, o, one), (4, 4))
 
 
-@_in_float32
+@in_compute_dtype
 def so3_exp(omega: torch.Tensor) -> torch.Tensor:
     r"""Rotation matrix of an axis-angle vector (Rodrigues' formula).
 
@@ -239,7 +214,7 @@ def _log_switch(dtype: torch.dtype) -> float:
     return 1e-3 if dtype == torch.float64 else 0.05
 
 
-@_in_float32
+@in_compute_dtype
 def so3_log(R: torch.Tensor) -> torch.Tensor:
     r"""Axis-angle vector of a rotation matrix, principal range $\|\omega\| \in [0, \pi]$.
 
@@ -322,7 +297,7 @@ def _so3_log_entries(r: Entries) -> Entries:
 # --------------------------------------------------------------------------------------------
 
 
-@_in_float32
+@in_compute_dtype
 def se3_exp(xi: torch.Tensor) -> torch.Tensor:
     r"""Pose matrix of an se(3) tangent vector $\xi = [\rho, \omega]$.
 
@@ -364,7 +339,7 @@ def se3_exp(xi: torch.Tensor) -> torch.Tensor:
     return _pose_from_entries(R, tx, ty, tz)
 
 
-@_in_float32
+@in_compute_dtype
 def se3_log(T: torch.Tensor) -> torch.Tensor:
     r"""se(3) tangent vector $[\rho, \omega]$ of a pose matrix (principal range).
 
@@ -403,7 +378,7 @@ def se3_log(T: torch.Tensor) -> torch.Tensor:
     return _interleave((px, py, pz, wx, wy, wz), (6,))
 
 
-@_in_float32
+@in_compute_dtype
 def se3_inverse(T: torch.Tensor) -> torch.Tensor:
     r"""Closed-form inverse of a pose, $T^{-1} = [R^\top, -R^\top t]$.
 
@@ -429,7 +404,7 @@ def se3_inverse(T: torch.Tensor) -> torch.Tensor:
     return _pose_from_entries(Rt, ux, uy, uz)
 
 
-@_in_float32
+@in_compute_dtype
 def transform_points(T_ab: torch.Tensor, X_b: torch.Tensor) -> torch.Tensor:
     r"""Map points from frame ``b`` into frame ``a``: $X_a = R X_b + t$.
 
@@ -466,7 +441,7 @@ def transform_points(T_ab: torch.Tensor, X_b: torch.Tensor) -> torch.Tensor:
 # --------------------------------------------------------------------------------------------
 
 
-@_in_float32
+@in_compute_dtype
 def euler_to_matrix(angles: torch.Tensor) -> torch.Tensor:
     r"""Rotation matrix of Euler angles in SfMLearner's convention $R = R_x R_y R_z$.
 
@@ -530,7 +505,7 @@ def _matrix_to_euler(R: torch.Tensor) -> torch.Tensor:
     return torch.stack((rx, ry, rz), dim=-1)
 
 
-@_in_float32
+@in_compute_dtype
 def pose_vec_to_matrix(vec: torch.Tensor, rotation: str = "axis_angle") -> torch.Tensor:
     r"""Pose matrix of a pose-network vector ``[tx, ty, tz, rx, ry, rz]`` (SfMLearner style).
 
@@ -564,7 +539,7 @@ def pose_vec_to_matrix(vec: torch.Tensor, rotation: str = "axis_angle") -> torch
     return _pose_from_entries(R, tx, ty, tz)
 
 
-@_in_float32
+@in_compute_dtype
 def matrix_to_pose_vec(T: torch.Tensor, rotation: str = "axis_angle") -> torch.Tensor:
     r"""Inverse of `pose_vec_to_matrix`: ``[tx, ty, tz, rx, ry, rz]`` of a pose.
 
@@ -591,7 +566,7 @@ def matrix_to_pose_vec(T: torch.Tensor, rotation: str = "axis_angle") -> torch.T
     return torch.cat((T[..., :3, 3], r), dim=-1)
 
 
-@_in_float32
+@in_compute_dtype
 def pose_from_axis_angle(
     axis_angle: torch.Tensor, translation: torch.Tensor, invert: bool = False
 ) -> torch.Tensor:
@@ -653,7 +628,7 @@ def pose_from_axis_angle(
     return se3_inverse(T) if invert else T
 
 
-@_in_float32
+@in_compute_dtype
 def triplet_pose(T_12: torch.Tensor, T_32: torch.Tensor) -> torch.Tensor:
     r"""Chain the two relative poses of a 3-view snippet: $T_{31} = T_{32} T_{12}^{-1}$.
 

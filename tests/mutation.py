@@ -60,67 +60,67 @@ EQUIVALENT: dict[str, str] = {
     # _Switch.x_closed = theta2 * nm + (2.0 * switch) * m: the closed forms' input where the
     # series is selected, multiplied by nm = 0 there (value and gradient); any finite, harmless
     # angle does
-    "geomloss/se3.py:107:44: 2.0 -> 2.02": "the closed forms' substitute angle, weight 0",
-    "geomloss/se3.py:107:44: 2.0 -> 3.0": "the closed forms' substitute angle, weight 0",
-    "geomloss/se3.py:107:48: * -> /": "the closed forms' substitute angle (20 or 2), weight 0",
+    "geomloss/se3.py:82:44: 2.0 -> 2.02": "the closed forms' substitute angle, weight 0",
+    "geomloss/se3.py:82:44: 2.0 -> 3.0": "the closed forms' substitute angle, weight 0",
+    "geomloss/se3.py:82:48: * -> /": "the closed forms' substitute angle (20 or 2), weight 0",
     # _se3_matrix: R holds exactly 9 entries, so R[6:10] is R[6:9]
-    "geomloss/se3.py:201:55: 9 -> 10": "slicing past the end of the 9 rotation entries",
+    "geomloss/se3.py:176:55: 9 -> 10": "slicing past the end of the 9 rotation entries",
     # _so3_log_entries: the near-pi branch (c <= -1/2, theta >= 120 deg) and the generic one
     # are both accurate on either side of the threshold (the generic one is well conditioned at
     # 120 deg, and the near-pi one's row norm bound (1 - c)/sqrt(3) >= 0.86 holds for every
     # c <= -1/2), so moving the threshold to c <= -0.505 or dropping its inclusive end changes
     # results by rounding only (judged, not proven)
-    "geomloss/se3.py:281:16: <= -> <": "both branches are accurate at theta = 120 deg",
-    "geomloss/se3.py:281:20: 0.5 -> 0.505": "both branches are accurate around theta = 120 deg",
+    "geomloss/se3.py:256:16: <= -> <": "both branches are accurate at theta = 120 deg",
+    "geomloss/se3.py:256:20: 0.5 -> 0.505": "both branches are accurate around theta = 120 deg",
     # small = (y < switch) & (c > 0): at y == switch exactly the series and the closed form
     # agree to rounding (the switch is placed there for that); c == 0 is theta = 90 deg, where
     # y = 1 is far above any switch, so `c >= 0` selects the same elements
-    "geomloss/se3.py:282:15: < -> <=": "series and closed form agree at the switch itself",
-    "geomloss/se3.py:282:39: > -> >=": "c = 0 has y = 1: never a small angle",
+    "geomloss/se3.py:257:15: < -> <=": "series and closed form agree at the switch itself",
+    "geomloss/se3.py:257:39: > -> >=": "c = 0 has y = 1: never a small angle",
     # k0b = (d0 >= d1) & (d0 >= d2): at a tie of the largest diagonal entries either row is a
     # largest one, has the same norm bound, and is parallel to n (S = (1 - c) n n^T)
-    "geomloss/se3.py:291:14: >= -> >": "at a tie either largest row of S gives the axis",
-    "geomloss/se3.py:291:27: >= -> >": "at a tie either largest row of S gives the axis",
+    "geomloss/se3.py:266:14: >= -> >": "at a tie either largest row of S gives the axis",
+    "geomloss/se3.py:266:27: >= -> >": "at a tie either largest row of S gives the axis",
     # se3._interleave: torch.stack already requires every entry to have one shape (callers pass
     # 3 to 16 planes of one batch shape), so entries[1].numel() is entries[0].numel()
-    "geomloss/se3.py:160:68: 0 -> 1": "the stacked entries share one shape: same numel",
-    "geomloss/se3.py:159:20: 0 -> 1": "the stacked entries share one shape",
+    "geomloss/se3.py:135:68: 0 -> 1": "the stacked entries share one shape: same numel",
+    "geomloss/se3.py:134:20: 0 -> 1": "the stacked entries share one shape",
     # near_pi = c <= 0.5 instead of -0.5: the near-pi branch then also serves 60-120 deg, where
     # it is as accurate (row norm bound (1 - c)/sqrt(3) >= 0.29, theta = atan2(n . s, c) well
     # conditioned); judged, like the threshold's other two mutants above
-    "geomloss/se3.py:281:19: - -> ": "the near-pi branch is accurate from 60 deg on too",
+    "geomloss/se3.py:256:19: - -> ": "the near-pi branch is accurate from 60 deg on too",
     # k1b = ~k0b & (d1 >= d2): at a tie of d1 and d2 (both largest) either row gives the axis
-    "geomloss/se3.py:292:21: >= -> >": "at a tie either largest row of S gives the axis",
+    "geomloss/se3.py:267:21: >= -> >": "at a tie either largest row of S gives the axis",
     # the row substituted outside the near-pi branch, (1, 1, 1) * nm_pi: any sign pattern has
     # the same norm, and v only enters through terms multiplied by m_pi = 0 there
-    "geomloss/se3.py:296:39: + -> -": "the substituted row's sign pattern, weight 0",
-    "geomloss/se3.py:297:39: + -> -": "the substituted row's sign pattern, weight 0",
-    "geomloss/se3.py:298:39: + -> -": "the substituted row's sign pattern, weight 0",
+    "geomloss/se3.py:271:39: + -> -": "the substituted row's sign pattern, weight 0",
+    "geomloss/se3.py:272:39: + -> -": "the substituted row's sign pattern, weight 0",
+    "geomloss/se3.py:273:39: + -> -": "the substituted row's sign pattern, weight 0",
     # sign = 1 - 2 (dot < 0): at dot == 0 (theta = pi exactly) both +-pi n are logarithms; with
     # `dot < 1` the sign is -1 on the whole near-pi branch (|dot| = sin theta <= 0.87), and then
     # theta = atan2(-dot, c) and n = -v/|v| flip together: theta n is the same, exactly (atan2
     # is odd in its first argument, signed zeros included)
-    "geomloss/se3.py:302:24: < -> <=": "at theta = pi both signs are logarithms",
-    "geomloss/se3.py:302:26: 0 -> 1": "theta and the axis change sign together",
+    "geomloss/se3.py:277:24: < -> <=": "at theta = pi both signs are logarithms",
+    "geomloss/se3.py:277:26: 0 -> 1": "theta and the axis change sign together",
     # (dot * sign): sign is exactly +-1, so dot / sign == dot * sign
-    "geomloss/se3.py:309:42: * -> /": "division by +-1 is multiplication by it",
+    "geomloss/se3.py:284:42: * -> /": "division by +-1 is multiplication by it",
     # The last series terms changed in their last digits move the result below the dtype's
     # resolution: D's x**4 term (x < 0.1) by at most 4.4e-20 against an ulp of 1.4e-17 of
     # D = 1/12; theta / sin theta's y**4 term (y = sin^2 < 1e-3 in float64, < 0.05 in float32)
     # by at most 3 % of 3.0e-14 (float64: <= 4 ulps, at the switch only) / of 1.9e-7 (float32:
     # 0.05 ulp). Judged: a test of 4 ulps at the switch would flake on rounding.
-    "geomloss/se3.py:136:87: 47900160 -> 47900161": "below float64's resolution of D",
-    "geomloss/se3.py:313:71: 35 -> 35.35": "below the resolution of theta / sin theta",
-    "geomloss/se3.py:313:71: 35 -> 36": "at most 4 ulps, at the switch only",
-    "geomloss/se3.py:313:76: 1152 -> 1153": "below the resolution of theta / sin theta",
-    "geomloss/se3.py:313:76: 1152 -> 1163.52": "below the resolution of theta / sin theta",
+    "geomloss/se3.py:111:87: 47900160 -> 47900161": "below float64's resolution of D",
+    "geomloss/se3.py:288:71: 35 -> 35.35": "below the resolution of theta / sin theta",
+    "geomloss/se3.py:288:71: 35 -> 36": "at most 4 ulps, at the switch only",
+    "geomloss/se3.py:288:76: 1152 -> 1153": "below the resolution of theta / sin theta",
+    "geomloss/se3.py:288:76: 1152 -> 1163.52": "below the resolution of theta / sin theta",
     # _matrix_to_euler: lock = cy2 < eps**2; at cy2 == eps**2 exactly cy = eps is the rounding
     # of R's own entries, so R determines only rx +- rz there and either branch is as good as
     # the data (ry = pi/2 within eps both ways); one value of cy2, judged
-    "geomloss/se3.py:516:15: < -> <=": "at the lock threshold R fixes only rx +- rz",
+    "geomloss/se3.py:491:15: < -> <=": "at the lock threshold R fixes only rx +- rz",
     # eps**2.02 moves the threshold to cy < 0.7 eps: the cy between 0.7 eps and eps are the
     # same rounding level of R's entries (judged likewise)
-    "geomloss/se3.py:516:45: 2 -> 2.02": "the lock threshold within R's rounding",
+    "geomloss/se3.py:491:45: 2 -> 2.02": "the lock threshold within R's rounding",
     # _safe_normalize only ever sees t = T_st[..., :3, 3] of a T_st checked to be (B, 4, 4), a
     # (B, 3) tensor, whose dim 1 is its dim -1
     "geomloss/epipolar.py:53:24: - -> ": "sum(1) of the (B, 3) translations is sum(-1)",
@@ -162,7 +162,7 @@ EQUIVALENT: dict[str, str] = {
     "geomloss/metrics/depth.py:63:11: 0.5 -> 1.5": "a common factor of median(g) / median(p)",
     # check_intrinsics's early return for an empty K: every caller passes (..., 3, 3), so
     # numel() is a multiple of 9 (never 1), and an empty K passes the checks below it anyway
-    "geomloss/_checks.py:207:46: 0 -> 1": "K is (..., 3, 3): numel never 1; empty K passes both",
+    "geomloss/_checks.py:235:46: 0 -> 1": "K is (..., 3, 3): numel never 1; empty K passes both",
     # masks._rank: percent is checked to be in [0, 100], so ceil(n * percent / 100) <= n
     # (rounding is monotone) and the cap max(n, 1) only binds at n = 0, where max(n, 2) also
     # gives rank 1
@@ -199,18 +199,18 @@ EQUIVALENT: dict[str, str] = {
     "geomloss/warp.py:225:79: 1 -> 0": "summing a (1, 3, 3) gradient over dim 0 is itself",
     "geomloss/warp.py:225:79: 1 -> 2": "autograd sums a (B, 3, 3) gradient to (1, 3, 3) itself",
     # photometric.ssim: x is checked to be (B, C, H, W)
-    "geomloss/photometric.py:75:19: - -> ": "shape[2:] of the 4-d x is shape[-2:]",
-    "geomloss/photometric.py:184:24: - -> ": "shape[2:] of the 4-d target is shape[-2:]",
-    "geomloss/photometric.py:235:22: - -> ": "shape[2:] of the 4-d disp is shape[-2:]",
+    "geomloss/photometric.py:76:19: - -> ": "shape[2:] of the 4-d x is shape[-2:]",
+    "geomloss/photometric.py:183:24: - -> ": "shape[2:] of the 4-d target is shape[-2:]",
+    "geomloss/photometric.py:234:22: - -> ": "shape[2:] of the 4-d disp is shape[-2:]",
     # photometric._photometric_maps: SSIM >= -1 (Cauchy-Schwarz on both factors), so
     # (1 - SSIM) / 2 <= 1 but for rounding: an upper clamp of 2 instead of 1 never binds
-    "geomloss/photometric.py:131:77: 1 -> 2": "(1 - SSIM) / 2 <= 1: the upper clamp never binds",
+    "geomloss/photometric.py:130:77: 1 -> 2": "(1 - SSIM) / 2 <= 1: the upper clamp never binds",
     # photometric.smoothness_loss: on an empty batch both sums are exactly 0 (and their
     # gradients empty), so their difference is their sum
-    "geomloss/photometric.py:249:24: + -> -": "0 - 0 == 0 + 0 on an empty batch",
+    "geomloss/photometric.py:248:24: + -> -": "0 - 0 == 0 + 0 on an empty batch",
     # photometric.masked_mean: check_mask admits a mask of 1 or C channels, so the channel ratio
     # is an exact integer and true division gives the same count
-    "geomloss/photometric.py:295:42: // -> /": "C // 1 == C / 1 and C // C == C / C",
+    "geomloss/photometric.py:294:42: // -> /": "C // 1 == C / 1 and C // C == C / C",
     # warp.sample: tensor is checked to be (B, C, H, W)
     "geomloss/warp.py:457:28: - -> ": "shape[2:] of the 4-d tensor is shape[-2:]",
     # objective._depth_scales: `if d.shape[-2:] != (H, W)` skips resizing a depth map that is

@@ -17,6 +17,7 @@ from geomloss._checks import (
     check_tensor,
     compute_dtype,
     flatten_batch,
+    in_compute_dtype,
 )
 
 
@@ -279,3 +280,25 @@ def test_check_intrinsics_reads_nothing_under_torch_compile(monkeypatch) -> None
     monkeypatch.undo()
     with pytest.raises(ValueError, match="K: expected positive focal lengths"):
         check_intrinsics(bad, "K")
+
+
+def test_in_compute_dtype_runs_half_in_float32_and_leaves_the_rest() -> None:
+    seen = []
+
+    @in_compute_dtype
+    def f(a: torch.Tensor, b: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
+        seen.append((a.dtype, b.dtype))
+        return a * b * scale
+
+    x = torch.tensor([300.0, 2.0])
+    for half in (torch.float16, torch.bfloat16):
+        out = f(x.to(half), x.to(half), scale=0.5)  # 300² overflows float16
+        assert out.dtype == half and seen[-1] == (torch.float32, torch.float32)
+        assert torch.equal(out, (x * x * 0.5).to(half))
+    for dtype in (torch.float32, torch.float64):
+        f(x.to(dtype), x.to(dtype))
+        assert seen[-1] == (dtype, dtype)
+    f(x.half(), x)  # mixed dtypes reach fn unchanged (its own checks name the argument)
+    assert seen[-1] == (torch.float16, torch.float32)
+    f(x.half(), b=x.half())  # keyword tensors count too
+    assert seen[-1] == (torch.float32, torch.float32)

@@ -16,6 +16,7 @@ import os
 import subprocess
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -23,6 +24,7 @@ import torch
 import torch.nn.functional as F
 
 from examples.kitti.ladder import (
+    TRAIN_DRIVE,
     cost_volume_loss,
     free_depth,
     free_poses,
@@ -163,89 +165,100 @@ def test_cost_volume_target_without_motion_is_zero() -> None:
     assert loss.detach().item() == 0.0 and torch.equal(g, torch.zeros_like(g))
 
 
+def _rung_c_frames(tmp_path: Path) -> tuple[Any, Path, list[int], dict[str, torch.Tensor],
+                                            torch.Tensor, torch.Tensor]:
+    """Rung (c)'s data: the demo's settings (``GEOMLOSS_RUNG_C_STEPS`` overrides its steps, for a
+    quick run of the code), a clean drive rendered at the demo's size, its 8 snippets with their
+    truth, and their frames and ``K`` at the training size (resized as `prepare` does)."""
+    from examples.kitti import demo
+    from examples.kitti.dataset import read_rgb
+    from examples.kitti.ladder import TRAIN_DRIVE
+    from geomloss.pinhole import scale_intrinsics
+
+    steps = os.environ.get("GEOMLOSS_RUNG_C_STEPS")
+    args = demo._parser().parse_args(["--out", str(tmp_path)] + (["--steps", steps] if steps else []))
+    H, W = args.size
+    root = _clean_drive(tmp_path / "kitti", 34, tuple(args.gen_size))
+    targets = [2 + 4 * k for k in range(8)]
+    s = load_snippets(root, targets)
+    frames = root / "raw" / TRAIN_DRIVE[:10] / TRAIN_DRIVE / "image_02" / "data"
+    images = torch.stack([torch.stack([read_rgb(frames / f"{j:010d}.png", H, W)
+                                       for j in (t - 1, t, t + 1)]) for t in targets])
+    K = scale_intrinsics(s["K"], W / s["gt"].shape[-1], H / s["gt"].shape[-2])
+    return args, root, targets, s, images, K
+
+
+def _scored(depth: torch.Tensor, s: dict[str, torch.Tensor]) -> float:
+    """abs_rel of a training-size depth, upsampled to the ground truth's size."""
+    up = F.interpolate(depth, size=s["gt"].shape[-2:], mode="bilinear", align_corners=False)
+    return scaled_abs_rel(up, s["gt"])
+
+
+def _objective_floor(s: dict[str, torch.Tensor], images: torch.Tensor, K: torch.Tensor) -> float:
+    """What the objective itself identifies on these frames: rung (a)'s scheme, true poses."""
+    small = {**s, "images": images, "K": K}
+    return _scored(free_depth(small, replace(ABLATIONS["baseline"], normalize_depth=False,
+                                             beta=0.3)), s)
+
+
 @pytest.mark.skipif(not os.environ.get("GEOMLOSS_TEST_SLOW"),
                     reason="minutes of training; set GEOMLOSS_TEST_SLOW=1")
 def test_rung_c_networks_overfit_eight_snippets(tmp_path: Path) -> None:
     """The demo's training of its baseline row (`examples.kitti.demo.train_command` with the
     demo's defaults: networks, objective, optimiser, schedule, image size) on 8 clean snippets,
     scored on their own target frames. Beside it, what the objective itself identifies on the
-    same frames: rung (a)'s scheme (plane sweep and refinement, the true poses) at the training
-    size, which a network trained on the objective is not expected to beat."""
+    same frames (`_objective_floor`), which a network trained on the objective is not expected
+    to beat."""
     from examples.kitti import demo
     from examples.kitti.checkpoint import load_checkpoint
-    from examples.kitti.dataset import read_rgb
-    from examples.kitti.ladder import TRAIN_DRIVE
     from examples.kitti.prepare import prepare, raw_snippets
-    from geomloss.pinhole import scale_intrinsics
 
-    args = demo._parser().parse_args(["--out", str(tmp_path)])
-    H, W = args.size
-    root = _clean_drive(tmp_path / "kitti", 34, tuple(args.gen_size))
-    targets = [2 + 4 * k for k in range(8)]
+    args, root, targets, s, images, K = _rung_c_frames(tmp_path)
     stems = {f"{t:010d}" for t in targets}
     snippets = [sn for sn in raw_snippets(root / "raw")
                 if TRAIN_DRIVE in sn.paths[1] and sn.frames[1] in stems]
     assert len(snippets) == 8
     dump = tmp_path / "dump"
-    prepare(snippets, dump, height=H, width=W, workers=1, quiet=True)
+    prepare(snippets, dump, height=args.size[0], width=args.size[1], workers=1, quiet=True)
     run = tmp_path / "run"
     subprocess.run(demo.train_command(args, "baseline", dump, run), check=True, cwd=REPO,
                    env={**os.environ, "OMP_NUM_THREADS": "1"}, stdout=subprocess.DEVNULL)
-
-    s = load_snippets(root, targets)
-    paths = sorted(snippets, key=lambda sn: sn.frames[1])
-    images = torch.stack([torch.stack([read_rgb(p, H, W) for p in sn.paths]) for sn in paths])
     model, _ = load_checkpoint(run / "checkpoint.pt")
     with torch.no_grad():
-        depth = model.depth(images[:, 1])[0]
-    depth = F.interpolate(depth, size=s["gt"].shape[-2:], mode="bilinear", align_corners=False)
-    err = scaled_abs_rel(depth, s["gt"])
-    constant = scaled_abs_rel(torch.full_like(depth, 10.0), s["gt"])
-    small = {**s, "images": images,
-             "K": scale_intrinsics(s["K"], W / s["gt"].shape[-1], H / s["gt"].shape[-2])}
-    best = free_depth(small, replace(ABLATIONS["baseline"], normalize_depth=False, beta=0.3))
-    best = F.interpolate(best, size=s["gt"].shape[-2:], mode="bilinear", align_corners=False)
-    floor = scaled_abs_rel(best, s["gt"])
-    print(f"rung (c): abs_rel {err:.4f} after {args.steps} steps at {H}x{W}; the objective's "
-          f"own best depth (rung (a)'s scheme, true poses) {floor:.4f}; constant {constant:.4f}")
+        err = _scored(model.depth(images[:, 1])[0], s)
+    constant = scaled_abs_rel(torch.full_like(s["gt"], 10.0), s["gt"])
+    floor = _objective_floor(s, images, K)
+    print(f"rung (c): abs_rel {err:.4f} after {args.steps} steps at {args.size[0]}x"
+          f"{args.size[1]}; the objective's own best depth (rung (a)'s scheme, true poses) "
+          f"{floor:.4f}; constant {constant:.4f}")
     assert err <= 0.10, (err, floor, constant)
 
 
 @pytest.mark.skipif(not os.environ.get("GEOMLOSS_TEST_SLOW"),
                     reason="minutes of training; set GEOMLOSS_TEST_SLOW=1")
 def test_rung_c_with_a_cost_volume_target(tmp_path: Path) -> None:
-    """Rung (c)'s networks, objective and optimiser settings (the demo's defaults), trained by a
-    plain loop (no augmentation) with `cost_volume_loss` added from step 200 (weight 0.1): the
-    global search that rung (a) needed, under the network's own poses. Scored against the
-    objective's own best depth of the same frames (rung (a)'s scheme, true poses)."""
+    """Rung (c)'s networks, objective and optimiser settings (the demo's defaults, through
+    `train`'s own `objective_config` and `learning_rate`), trained by a plain loop (no
+    augmentation) with `cost_volume_loss` added from step 200 (weight 0.1): the global search
+    that rung (a) needed, under the network's own poses. Scored against `_objective_floor`."""
     from examples.kitti import demo
-    from examples.kitti.dataset import read_rgb
+    from examples.kitti import train as train_mod
     from examples.kitti.models import build_model
-    from geomloss.pinhole import scale_intrinsics
 
-    args = demo._parser().parse_args(["--out", str(tmp_path)])
-    H, W = args.size
-    root = _clean_drive(tmp_path / "kitti", 34, tuple(args.gen_size))
-    targets = [2 + 4 * k for k in range(8)]
-    s = load_snippets(root, targets)
-    frames = root / "raw" / "2011_09_26" / "2011_09_26_drive_0001_sync" / "image_02" / "data"
-    images = torch.stack([torch.stack([read_rgb(frames / f"{j:010d}.png", H, W)
-                                       for j in (t - 1, t, t + 1)]) for t in targets])
-    K = scale_intrinsics(s["K"], W / s["gt"].shape[-1], H / s["gt"].shape[-2])
-    torch.manual_seed(args.seed)
-    model = build_model(args.resnet, num_scales=args.num_scales, pose_channels=args.pose_channels,
-                        depth_output=args.depth_output, pose_scale=args.pose_scale,
-                        depth_downsample=args.depth_downsample, pose_net=args.pose_net)
-    config = replace(ABLATIONS["baseline"], num_scales=args.num_scales, alpha=args.alpha,
-                     beta=args.beta)
-    opt = torch.optim.Adam(model.parameters(), lr=args.lr)
-    g = torch.Generator().manual_seed(args.seed)
+    args, root, targets, s, images, K = _rung_c_frames(tmp_path)
+    t = train_mod.parse_args(demo.train_command(args, "baseline", tmp_path, tmp_path / "run")[3:])
+    config = train_mod.objective_config(t)
+    torch.manual_seed(t.seed)
+    model = build_model(t.resnet, num_scales=t.num_scales, pose_channels=t.pose_channels,
+                        depth_output=t.depth_output, pose_scale=t.pose_scale,
+                        depth_downsample=t.depth_downsample, pose_net=t.pose_net)
+    opt = torch.optim.Adam(model.parameters(), lr=t.lr)
+    g = torch.Generator().manual_seed(t.seed)
     model.train()
-    for step in range(args.steps):
-        if step == round(args.lr_decay_at * args.steps):
-            for group in opt.param_groups:
-                group["lr"] = args.lr * 0.1  # train's --lr-decay
-        idx = torch.randperm(len(targets), generator=g)[: args.batch_size]
+    for step in range(t.steps):
+        for group in opt.param_groups:
+            group["lr"] = train_mod.learning_rate(t, step)
+        idx = torch.randperm(len(targets), generator=g)[: t.batch_size]
         depths, T_12, T_32 = model(images[idx])
         loss = snippet_losses(config, images[idx], depths, T_12, T_32, K[idx])["total"]
         if step >= 200:
@@ -256,13 +269,8 @@ def test_rung_c_with_a_cost_volume_target(tmp_path: Path) -> None:
         opt.step()
     model.eval()
     with torch.no_grad():
-        depth = model.depth(images[:, 1])[0]
-    up = F.interpolate(depth, size=s["gt"].shape[-2:], mode="bilinear", align_corners=False)
-    err = scaled_abs_rel(up, s["gt"])
-    small = {**s, "images": images, "K": K}
-    best = free_depth(small, replace(ABLATIONS["baseline"], normalize_depth=False, beta=0.3))
-    best = F.interpolate(best, size=s["gt"].shape[-2:], mode="bilinear", align_corners=False)
-    floor = scaled_abs_rel(best, s["gt"])
-    print(f"rung (c) with the cost-volume target: abs_rel {err:.4f} after {args.steps} steps; "
+        err = _scored(model.depth(images[:, 1])[0], s)
+    floor = _objective_floor(s, images, K)
+    print(f"rung (c) with the cost-volume target: abs_rel {err:.4f} after {t.steps} steps; "
           f"the objective's own best depth {floor:.4f}")
     assert err <= 1.25 * floor, (err, floor)
