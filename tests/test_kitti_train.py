@@ -6,6 +6,7 @@ a few steps of every ablation row, exact resume, the non-finite guard, a 2-proce
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -149,6 +150,36 @@ def test_learning_rate_schedule(tiny, tmp_path) -> None:
     finally:
         torch.optim.Adam.step = real_step  # type: ignore[method-assign]
     assert seen == pytest.approx([1e-3, 1e-3, 1e-4, 1e-4])
+
+
+def test_cost_volume_target_is_added_from_its_step(tiny, tmp_path) -> None:
+    # Off by default (the paper); with a weight it is logged from the first step, 0 before
+    # --cost-volume-from and positive after, and weighted into the total.
+    assert train_mod.parse_args(["--data", "x"]).cost_volume == 0.0
+    for bad, flag in (("-1", "--cost-volume"), ("nan", "--cost-volume")):
+        with pytest.raises(SystemExit):
+            train_mod.parse_args(["--data", "x", flag, bad])
+    with pytest.raises(SystemExit):
+        train_mod.parse_args(["--data", "x", "--cost-volume-planes", "1"])
+    out = tmp_path / "cv"
+    train_mod.train(train_mod.parse_args(_args(
+        tiny["dump"], out, "--config", "baseline", "--steps", "3", "--no-tensorboard",
+        "--cost-volume", "0.5", "--cost-volume-from", "1", "--cost-volume-planes", "4",
+        "--log-every", "1")))
+    rows = [r for r in _history(out) if "cost_volume" in r]
+    assert [r["step"] for r in rows] == [1, 2, 3]
+    assert rows[0]["cost_volume"] == 0.0 and all(r["cost_volume"] > 0 for r in rows[1:])
+    # The same batch with and without it: the total differs by exactly the weighted target.
+    args = train_mod.parse_args(_args(tiny["dump"], out, "--no-augment"))
+    batch = train_mod.collate([train_mod.build_dataset(args)[i] for i in (0, 1)])
+    torch.manual_seed(0)
+    model = build_model(18, num_scales=1).eval()
+    config = dataclasses.replace(ABLATIONS["baseline"], num_scales=1)
+    with torch.no_grad():
+        off = train_mod.forward_losses(model, config, batch)
+        on = train_mod.forward_losses(model, config, batch, 0.5, 4)
+    assert "cost_volume" not in off and on["cost_volume"] > 0
+    assert torch.allclose(on["total"], off["total"] + 0.5 * on["cost_volume"], rtol=1e-6)
 
 
 def test_resume_equals_uninterrupted(tiny, tmp_path) -> None:

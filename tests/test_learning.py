@@ -23,9 +23,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from examples.kitti.cost_volume import cost_volume_loss
 from examples.kitti.ladder import (
     TRAIN_DRIVE,
-    cost_volume_loss,
     free_depth,
     free_poses,
     load_snippets,

@@ -139,7 +139,8 @@ def train_command(args: argparse.Namespace, config: str, dump: Path, run: Path) 
            "--depth-downsample", str(args.depth_downsample), "--flip", args.flip,
            "--depth-variant", args.depth_variant, "--alpha", str(args.alpha),
            "--beta", str(args.beta), "--multiview-depth", args.multiview_depth,
-           "--ema", str(args.ema)]
+           "--ema", str(args.ema), "--cost-volume", str(args.cost_volume),
+           "--cost-volume-planes", str(args.cost_volume_planes)]
     if args.lr_decay_at is not None:
         cmd += ["--lr-decay-at", str(args.lr_decay_at)]
     return cmd
@@ -499,6 +500,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--pose-net", default="costs", choices=POSE_NETS,
                    help="pose network input: local matching costs (default), the three frames "
                    "(the paper's), consecutive pairs in time order, or their costs")
+    p.add_argument("--cost-volume", type=float, default=0.0, metavar="WEIGHT",
+                   help="weight of the plane-sweep target for the depth network (train "
+                   "--cost-volume; 0: off)")
+    p.add_argument("--cost-volume-planes", type=int, default=16,
+                   help="planes of that sweep (train --cost-volume-planes)")
     p.add_argument("--no-plots", action="store_true", help="table only")
     p.add_argument("--docs-img", default=None, help="also copy the plots into this folder")
     return p
@@ -552,6 +558,8 @@ def _write_report(args: argparse.Namespace, out: Path, results: dict[str, dict],
                f"{args.num_scales} scales, flip {args.flip}, depth terms {args.depth_variant}, "
                f"multi-view depth part {args.multiview_depth}, "
                f"L1 weight {args.alpha:g}, smoothness {args.beta:g}, pose net {args.pose_net}, "
+               + (f"cost volume {args.cost_volume:g} x {args.cost_volume_planes} planes, "
+                  if args.cost_volume > 0 else "") +
                f"seed {args.seed}")
     timing = (f"demo wall time {wall:.0f} s (training {t_train:.0f} s), CPU time {cpu:.0f} s, "
               f"{_cores()} cores")

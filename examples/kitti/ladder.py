@@ -11,8 +11,9 @@ true depth and poses are known:
 * `free_poses` -- the two poses of a snippet from a perturbed start with the true depth
   (rung (b), and the network-free study of :mod:`examples.kitti.study`): Adam on left
   se(3) increments;
-* `cost_volume_loss` -- rung (a)'s global search handed to a depth network as a target: the
-  sweep under the network's own poses, where it beats the network's depth.
+* `plane_sweep` -- rung (a)'s start, :func:`examples.kitti.cost_volume.sweep_depth` under the
+  true poses (the same sweep, under a pose network's own poses, is the target of
+  :func:`examples.kitti.cost_volume.cost_volume_loss` that ``train --cost-volume`` adds).
 
 Plain Adam on per-pixel depth from a constant start lands in poor minima: the photometric
 error is non-convex in the depth wherever a surface moves more than a few pixels, which is why
@@ -42,20 +43,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from geomloss.consistency import normalize_depth
+from examples.kitti.cost_volume import sweep_depth
 from geomloss.metrics.depth import evaluate_depth
 from geomloss.objective import ObjectiveConfig, snippet_losses
-from geomloss.photometric import masked_mean, photometric_error
 from geomloss.se3 import se3_exp
-from geomloss.warp import inverse_warp
 
 __all__ = [
     "load_snippets",
     "scaled_abs_rel",
-    "windowed_cost",
-    "sweep_depth",
     "plane_sweep",
-    "cost_volume_loss",
     "free_depth",
     "perturb",
     "pose_errors",
@@ -127,72 +123,10 @@ def _total(config: ObjectiveConfig, s: dict[str, torch.Tensor], depths: torch.Te
                           s.get("valid"))["total"]
 
 
-def windowed_cost(images: torch.Tensor, depth: torch.Tensor, T_12: torch.Tensor,
-                  T_32: torch.Tensor, K: torch.Tensor, window: int = 13,
-                  alpha: float = 0.15) -> torch.Tensor:
-    """The photometric error (Eqs. 2-5, L1 weight ``alpha``) of the target at ``depth``
-    ``(B, 1, H, W)``, averaged over the sources that see each pixel and over a ``window ×
-    window`` box (1 where no source sees it): ``(B, 1, H, W)``."""
-    err = torch.zeros_like(depth)
-    seen = torch.zeros_like(depth)
-    for src, T in ((0, T_12), (2, T_32)):
-        w = inverse_warp(images[:, src], depth, T, K)
-        err += photometric_error(images[:, 1], w.image, alpha) * w.valid
-        seen += w.valid
-    cost = torch.where(seen > 0, err / seen.clamp_min(1), torch.ones_like(seen))
-    return F.avg_pool2d(cost, window, 1, window // 2, count_include_pad=False)
-
-
-def sweep_depth(images: torch.Tensor, T_12: torch.Tensor, T_32: torch.Tensor, K: torch.Tensor,
-                planes: int = 160, window: int = 13, near: float = 1.5, far: float = 80.0,
-                alpha: float = 0.15) -> tuple[torch.Tensor, torch.Tensor]:
-    """Winner-take-all target depth over fronto-parallel planes, and its `windowed_cost`.
-
-    The planes are uniform in inverse depth from ``far`` to ``near`` (in the poses' unit of
-    length); every pixel keeps the plane of lowest windowed cost. ``images`` ``(B, 3, 3, H,
-    W)`` (target in the middle), poses ``(B, 4, 4)`` target into source; returns ``(depth,
-    cost)``, both ``(B, 1, H, W)``, without gradient.
-    """
-    B, _, _, H, W = images.shape
-    best = torch.full((B, 1, H, W), float("inf"))
-    depth = torch.zeros(B, 1, H, W)
-    with torch.no_grad():
-        for inv in torch.linspace(1 / far, 1 / near, planes).tolist():
-            d = torch.full((B, 1, H, W), 1 / inv)
-            cost = windowed_cost(images, d, T_12, T_32, K, window, alpha)
-            better = cost < best
-            best = torch.where(better, cost, best)
-            depth = torch.where(better, d, depth)
-    return depth, best
-
-
 def plane_sweep(s: dict[str, torch.Tensor], planes: int = 160, window: int = 13,
                 near: float = 1.5, far: float = 80.0) -> torch.Tensor:
     """Rung (a)'s start: the `sweep_depth` of a snippet with its true poses, ``(B, 1, H, W)``."""
     return sweep_depth(s["images"], s["T_12"], s["T_32"], s["K"], planes, window, near, far)[0]
-
-
-def cost_volume_loss(depth: torch.Tensor, images: torch.Tensor, T_12: torch.Tensor,
-                     T_32: torch.Tensor, K: torch.Tensor, planes: int = 48, window: int = 9,
-                     near: float = 0.1, far: float = 20.0, alpha: float = 0.85,
-                     margin: float = 1e-4) -> torch.Tensor:
-    """A cost-volume target for a depth network (the consistency idea of ManyDepth).
-
-    The target depth ``(B, 1, H, W)`` is mean-normalised as the objective normalises it, and
-    the poses (the pose network's, detached) are in that unit; `sweep_depth` under them gives
-    a per-pixel depth, and where its windowed cost is lower than the cost at the network's
-    depth by more than ``margin`` (the warp's rounding moves a cost by about 1e-7), the mean L1
-    distance of the two log-depths is the loss (0 where the network's depth explains the frames
-    as well or better: zero motion or untextured frames give 0). This is the global search
-    that rung (a) needed, handed to the network as a target; the sweep costs ``2 · planes``
-    warps a step.
-    """
-    d = normalize_depth(depth)
-    A, B = T_12.detach(), T_32.detach()
-    target, cost = sweep_depth(images, A, B, K, planes, window, near, far, alpha)
-    with torch.no_grad():
-        better = cost + margin < windowed_cost(images, d, A, B, K, window, alpha)
-    return masked_mean((d.log() - target.log()).abs(), better)
 
 
 def free_depth(s: dict[str, torch.Tensor], config: ObjectiveConfig, steps: int = 600,

@@ -71,6 +71,7 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from examples.kitti import checkpoint
+from examples.kitti.cost_volume import cost_volume_loss
 from examples.kitti.dump import write_json
 from examples.kitti.errors import USER_ERRORS, UserError, report
 from examples.kitti.models import POSE_NETS, model_from_settings
@@ -104,6 +105,7 @@ SETTINGS = (
     "min_depth", "max_depth", "depth_output", "depth_downsample", "pose_scale", "num_scales",
     "alpha", "beta", "depth_variant", "multiview_depth", "seed",
     "clip_grad", "no_augment", "flip", "ema",
+    "cost_volume", "cost_volume_planes", "cost_volume_from",
 )
 
 
@@ -208,6 +210,13 @@ def _objective_flags(g: argparse._ArgumentGroup) -> None:
     g.add_argument("--multiview-depth", default=None, choices=("on", "off"),
                    help="the depth part of the multi-view term, Eq. 9 (default: the "
                    "configuration's, the paper's on; off: its photometric part only)")
+    g.add_argument("--cost-volume", type=float, default=0.0, metavar="WEIGHT",
+                   help="weight of a plane-sweep target for the depth network under the pose "
+                   "network's own poses (examples.kitti.cost_volume; 0: off, the paper)")
+    g.add_argument("--cost-volume-planes", type=int, default=16,
+                   help="fronto-parallel planes of that sweep (2 warps each, a step)")
+    g.add_argument("--cost-volume-from", type=int, default=200, metavar="STEP",
+                   help="first step with the target (the poses need a start first)")
 
 
 def _process_flags(g: argparse._ArgumentGroup) -> None:
@@ -283,6 +292,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         p.error("--pretrain-steps + --refine-steps must not exceed --steps")
     if args.lr_decay_at is not None and not 0.0 <= args.lr_decay_at <= 1.0:
         p.error(f"--lr-decay-at: expected a fraction in [0, 1], got {args.lr_decay_at}")
+    if not (math.isfinite(args.cost_volume) and args.cost_volume >= 0.0):
+        p.error(f"--cost-volume: expected a weight >= 0, got {args.cost_volume}")
+    if args.cost_volume_planes < 2:
+        p.error(f"--cost-volume-planes: expected at least 2, got {args.cost_volume_planes}")
     return args
 
 
@@ -374,14 +387,22 @@ def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
 
 
 def forward_losses(
-    model: torch.nn.Module, config: ObjectiveConfig, batch: dict[str, Any]
+    model: torch.nn.Module, config: ObjectiveConfig, batch: dict[str, Any],
+    cost_volume: float = 0.0, planes: int = 16,
 ) -> dict[str, torch.Tensor]:
-    """Networks forward and every loss term of one batch of snippets (``"total"`` included)."""
+    """Networks forward and every loss term of one batch of snippets (``"total"`` included);
+    with ``cost_volume > 0`` also `examples.kitti.cost_volume.cost_volume_loss` of the target's
+    finest depth (``planes`` planes, L1 weight ``config.alpha``), weighted into the total."""
     images = batch["images"]
     depths, T_12, T_32 = model(images)
-    return snippet_losses(
+    losses = snippet_losses(
         config, images, depths, T_12, T_32, batch["K"], batch["matches"], batch["valid"]
     )
+    if cost_volume > 0:
+        losses["cost_volume"] = cost_volume_loss(depths[0][:, 1], images, T_12, T_32,
+                                                 batch["K"], planes=planes, alpha=config.alpha)
+        losses["total"] = losses["total"] + cost_volume * losses["cost_volume"]
+    return losses
 
 
 # --------------------------------------------------------------------------------------------
@@ -682,7 +703,10 @@ class Trainer:
             group["lr"] = learning_rate(a, step)
         self.bad_matches += sum(batch.get("nonfinite_matches", []))
         saved_buffers = _copies(self.buffers)
-        losses = forward_losses(self.net, cfg, batch)
+        weight = a.cost_volume if step >= a.cost_volume_from else 0.0
+        losses = forward_losses(self.net, cfg, batch, weight, a.cost_volume_planes)
+        if a.cost_volume > 0 and "cost_volume" not in losses:
+            losses["cost_volume"] = torch.zeros((), device=losses["total"].device)
         self.optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         max_norm = a.clip_grad if a.clip_grad > 0 else math.inf
