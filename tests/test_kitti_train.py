@@ -159,8 +159,9 @@ def test_cost_volume_target_is_added_from_its_step(tiny, tmp_path) -> None:
     for bad, flag in (("-1", "--cost-volume"), ("nan", "--cost-volume")):
         with pytest.raises(SystemExit):
             train_mod.parse_args(["--data", "x", flag, bad])
-    with pytest.raises(SystemExit):
-        train_mod.parse_args(["--data", "x", "--cost-volume-planes", "1"])
+    for flag in ("--cost-volume-planes 1", "--cost-volume-scale 0"):
+        with pytest.raises(SystemExit):
+            train_mod.parse_args(["--data", "x", *flag.split()])
     out = tmp_path / "cv"
     train_mod.train(train_mod.parse_args(_args(
         tiny["dump"], out, "--config", "baseline", "--steps", "3", "--no-tensorboard",

@@ -150,6 +150,14 @@ def test_cost_volume_target_agrees_with_the_truth(clean_small: Path) -> None:
     assert torch.equal(loss(truth * 7.0), at_truth)
     (g,) = torch.autograd.grad(at_const, const)
     assert torch.isfinite(g).all() and g.abs().sum() > 0
+    # The same at half the resolution (the sweep 4x cheaper).
+    half = [cost_volume_loss(d, s["images"], T_12, T_32, s["K"], scale=2) for d in (truth, const)]
+    assert half[0].item() < 0.5 * half[1].item(), half
+    (g,) = torch.autograd.grad(half[1], const)
+    assert torch.isfinite(g).all() and g.abs().sum() > 0
+    for bad, match in ((0, "scale: expected"), (2.0, "scale: expected"), (7, "scale: 7 does not")):
+        with pytest.raises(ValueError, match=match):
+            cost_volume_loss(truth, s["images"], T_12, T_32, s["K"], scale=bad)
 
 
 def test_cost_volume_target_without_motion_is_zero() -> None:

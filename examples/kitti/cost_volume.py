@@ -29,6 +29,7 @@ import torch.nn.functional as F
 
 from geomloss.consistency import normalize_depth
 from geomloss.photometric import masked_mean, photometric_error
+from geomloss.pinhole import scale_intrinsics
 from geomloss.warp import inverse_warp
 
 __all__ = ["windowed_cost", "sweep_depth", "cost_volume_loss"]
@@ -77,7 +78,7 @@ def sweep_depth(images: torch.Tensor, T_12: torch.Tensor, T_32: torch.Tensor, K:
 def cost_volume_loss(depth: torch.Tensor, images: torch.Tensor, T_12: torch.Tensor,
                      T_32: torch.Tensor, K: torch.Tensor, planes: int = 48, window: int = 9,
                      near: float = 0.1, far: float = 20.0, alpha: float = 0.85,
-                     margin: float = 1e-4) -> torch.Tensor:
+                     margin: float = 1e-4, scale: int = 1) -> torch.Tensor:
     """A cost-volume target for a depth network (the consistency idea of ManyDepth).
 
     The target depth ``(B, 1, H, W)`` is mean-normalised as the objective normalises it, and
@@ -95,15 +96,32 @@ def cost_volume_loss(depth: torch.Tensor, images: torch.Tensor, T_12: torch.Tens
         T_12, T_32: ``(B, 4, 4)``, target into the previous / next frame, translations in
             units of the target's mean depth (the normalised objective's).
         K: ``(B, 3, 3)``.
-        planes, window, near, far, alpha: the sweep's (`sweep_depth`).
+        planes, window, near, far, alpha: the sweep's (`sweep_depth`); ``window`` in pixels
+            of the images as given.
         margin: how much lower the sweep's cost must be for its depth to be the target.
+        scale: sweep at ``1/scale`` of the resolution (``scale`` must divide ``H`` and ``W``):
+            the images area-averaged, ``K`` scaled, the network's log-depth averaged over each
+            ``scale × scale`` block, and the window the nearest odd size of ``window / scale``
+            (at least 3); ``scale²`` times cheaper.
 
     Returns:
         A scalar: 0 where nothing beats the network's depth (an empty mask).
     """
+    if isinstance(scale, bool) or not isinstance(scale, int) or scale < 1:
+        raise ValueError(f"scale: expected a positive integer, got {scale!r}")
+    H, W = images.shape[-2:]
+    if H % scale or W % scale:
+        raise ValueError(f"scale: {scale} does not divide the image size {H}x{W}")
     d = normalize_depth(depth)
+    log_d = d.log()
+    if scale > 1:
+        images = F.avg_pool2d(images.flatten(0, 1), scale).unflatten(0, images.shape[:2])
+        K = scale_intrinsics(K, 1 / scale, 1 / scale)
+        log_d = F.avg_pool2d(log_d, scale)
+        d = log_d.exp()
+        window = max(3, int(window / scale) | 1)
     A, B = T_12.detach(), T_32.detach()
     target, cost = sweep_depth(images, A, B, K, planes, window, near, far, alpha)
     with torch.no_grad():
         better = cost + margin < windowed_cost(images, d, A, B, K, window, alpha)
-    return masked_mean((d.log() - target.log()).abs(), better)
+    return masked_mean((log_d - target.log()).abs(), better)

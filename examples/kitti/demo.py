@@ -140,7 +140,8 @@ def train_command(args: argparse.Namespace, config: str, dump: Path, run: Path) 
            "--depth-variant", args.depth_variant, "--alpha", str(args.alpha),
            "--beta", str(args.beta), "--multiview-depth", args.multiview_depth,
            "--ema", str(args.ema), "--cost-volume", str(args.cost_volume),
-           "--cost-volume-planes", str(args.cost_volume_planes)]
+           "--cost-volume-planes", str(args.cost_volume_planes),
+           "--cost-volume-scale", str(args.cost_volume_scale)]
     if args.lr_decay_at is not None:
         cmd += ["--lr-decay-at", str(args.lr_decay_at)]
     return cmd
@@ -505,6 +506,8 @@ def _parser() -> argparse.ArgumentParser:
                    "--cost-volume; 0: off)")
     p.add_argument("--cost-volume-planes", type=int, default=16,
                    help="planes of that sweep (train --cost-volume-planes)")
+    p.add_argument("--cost-volume-scale", type=int, default=1,
+                   help="sweep at 1/N of the training resolution (train --cost-volume-scale)")
     p.add_argument("--no-plots", action="store_true", help="table only")
     p.add_argument("--docs-img", default=None, help="also copy the plots into this folder")
     return p
@@ -558,7 +561,8 @@ def _write_report(args: argparse.Namespace, out: Path, results: dict[str, dict],
                f"{args.num_scales} scales, flip {args.flip}, depth terms {args.depth_variant}, "
                f"multi-view depth part {args.multiview_depth}, "
                f"L1 weight {args.alpha:g}, smoothness {args.beta:g}, pose net {args.pose_net}, "
-               + (f"cost volume {args.cost_volume:g} x {args.cost_volume_planes} planes, "
+               + (f"cost volume {args.cost_volume:g} x {args.cost_volume_planes} planes "
+                  f"/{args.cost_volume_scale}, "
                   if args.cost_volume > 0 else "") +
                f"seed {args.seed}")
     timing = (f"demo wall time {wall:.0f} s (training {t_train:.0f} s), CPU time {cpu:.0f} s, "

@@ -105,7 +105,7 @@ SETTINGS = (
     "min_depth", "max_depth", "depth_output", "depth_downsample", "pose_scale", "num_scales",
     "alpha", "beta", "depth_variant", "multiview_depth", "seed",
     "clip_grad", "no_augment", "flip", "ema",
-    "cost_volume", "cost_volume_planes", "cost_volume_from",
+    "cost_volume", "cost_volume_planes", "cost_volume_scale", "cost_volume_from",
 )
 
 
@@ -215,6 +215,8 @@ def _objective_flags(g: argparse._ArgumentGroup) -> None:
                    "network's own poses (examples.kitti.cost_volume; 0: off, the paper)")
     g.add_argument("--cost-volume-planes", type=int, default=16,
                    help="fronto-parallel planes of that sweep (2 warps each, a step)")
+    g.add_argument("--cost-volume-scale", type=int, default=1,
+                   help="sweep at 1/N of the loss resolution (N² times cheaper)")
     g.add_argument("--cost-volume-from", type=int, default=200, metavar="STEP",
                    help="first step with the target (the poses need a start first)")
 
@@ -296,6 +298,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         p.error(f"--cost-volume: expected a weight >= 0, got {args.cost_volume}")
     if args.cost_volume_planes < 2:
         p.error(f"--cost-volume-planes: expected at least 2, got {args.cost_volume_planes}")
+    if args.cost_volume_scale < 1:
+        p.error(f"--cost-volume-scale: expected at least 1, got {args.cost_volume_scale}")
     return args
 
 
@@ -388,11 +392,12 @@ def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
 
 def forward_losses(
     model: torch.nn.Module, config: ObjectiveConfig, batch: dict[str, Any],
-    cost_volume: float = 0.0, planes: int = 16,
+    cost_volume: float = 0.0, planes: int = 16, scale: int = 1,
 ) -> dict[str, torch.Tensor]:
     """Networks forward and every loss term of one batch of snippets (``"total"`` included);
     with ``cost_volume > 0`` also `examples.kitti.cost_volume.cost_volume_loss` of the target's
-    finest depth (``planes`` planes, L1 weight ``config.alpha``), weighted into the total."""
+    finest depth (``planes`` planes at ``1/scale`` resolution, L1 weight ``config.alpha``),
+    weighted into the total."""
     images = batch["images"]
     depths, T_12, T_32 = model(images)
     losses = snippet_losses(
@@ -400,7 +405,8 @@ def forward_losses(
     )
     if cost_volume > 0:
         losses["cost_volume"] = cost_volume_loss(depths[0][:, 1], images, T_12, T_32,
-                                                 batch["K"], planes=planes, alpha=config.alpha)
+                                                 batch["K"], planes=planes, alpha=config.alpha,
+                                                 scale=scale)
         losses["total"] = losses["total"] + cost_volume * losses["cost_volume"]
     return losses
 
@@ -704,7 +710,8 @@ class Trainer:
         self.bad_matches += sum(batch.get("nonfinite_matches", []))
         saved_buffers = _copies(self.buffers)
         weight = a.cost_volume if step >= a.cost_volume_from else 0.0
-        losses = forward_losses(self.net, cfg, batch, weight, a.cost_volume_planes)
+        losses = forward_losses(self.net, cfg, batch, weight, a.cost_volume_planes,
+                                a.cost_volume_scale)
         if a.cost_volume > 0 and "cost_volume" not in losses:
             losses["cost_volume"] = torch.zeros((), device=losses["total"].device)
         self.optimizer.zero_grad(set_to_none=True)
