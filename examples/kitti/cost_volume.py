@@ -6,7 +6,10 @@ on the docs' ladder page). A plane sweep -- the windowed photometric error of th
 fronto-parallel planes, winner take all -- searches the whole depth range at once. Under the
 pose network's own (detached) poses, `cost_volume_loss` pulls the depth network towards the
 sweep's winner wherever the winner explains the frames better than the network's depth does;
-``python -m examples.kitti.train --cost-volume WEIGHT`` adds it to the objective.
+``python -m examples.kitti.train --cost-volume WEIGHT`` adds it to the objective. On the demo's
+synthetic drives it is not an improvement yet (the study page): the sweep's winner is far from
+the truth even at the true depth and poses (quantised planes, a masked mean), and the depth it
+trains was better on two seeds and worse on three.
 
 Example:
     >>> import torch
