@@ -256,9 +256,9 @@ def _poisoned(steps: set[int], kind: str):
     calls = {"n": 0}
     real = train_mod.forward_losses
 
-    def fake(model, config, batch):
+    def fake(model, config, batch, *cost_volume):
         calls["n"] += 1
-        losses = real(model, config, batch)
+        losses = real(model, config, batch, *cost_volume)
         if calls["n"] in steps:
             if kind == "loss":
                 losses["total"] = losses["total"] * float("nan")
@@ -425,11 +425,11 @@ def test_nan_images_do_not_poison_batchnorm(tiny, tmp_path, monkeypatch) -> None
     calls = {"n": 0}
     real = train_mod.forward_losses
 
-    def nan_images(model, config, batch):  # type: ignore[no-untyped-def]
+    def nan_images(model, config, batch, *cost_volume):  # type: ignore[no-untyped-def]
         calls["n"] += 1
         if calls["n"] in (2, 3):
             batch = {**batch, "images": batch["images"] * float("nan")}
-        return real(model, config, batch)
+        return real(model, config, batch, *cost_volume)
 
     monkeypatch.setattr(train_mod, "forward_losses", nan_images)
     out = tmp_path / "nan"
