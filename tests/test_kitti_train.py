@@ -152,16 +152,15 @@ def test_learning_rate_schedule(tiny, tmp_path) -> None:
     assert seen == pytest.approx([1e-3, 1e-3, 1e-4, 1e-4])
 
 
-def test_cost_volume_target_is_added_from_its_step(tiny, tmp_path) -> None:
+def test_cost_volume_target_is_added_from_its_step(tiny, tmp_path, capsys) -> None:
     # Off by default (the paper); with a weight it is logged from the first step, 0 before
     # --cost-volume-from and positive after, and weighted into the total.
     assert train_mod.parse_args(["--data", "x"]).cost_volume == 0.0
-    for bad, flag in (("-1", "--cost-volume"), ("nan", "--cost-volume")):
-        with pytest.raises(SystemExit):
-            train_mod.parse_args(["--data", "x", flag, bad])
-    for flag in ("--cost-volume-planes 1", "--cost-volume-scale 0"):
+    for flag in ("--cost-volume -1", "--cost-volume nan", "--cost-volume-planes 1",
+                 "--cost-volume-scale 0"):
         with pytest.raises(SystemExit):
             train_mod.parse_args(["--data", "x", *flag.split()])
+        assert f"{flag.split()[0]}: expected" in capsys.readouterr().err
     out = tmp_path / "cv"
     train_mod.train(train_mod.parse_args(_args(
         tiny["dump"], out, "--config", "baseline", "--steps", "3", "--no-tensorboard",
