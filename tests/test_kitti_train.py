@@ -153,8 +153,8 @@ def test_learning_rate_schedule(tiny, tmp_path) -> None:
 
 
 def test_cost_volume_target_is_added_from_its_step(tiny, tmp_path, capsys) -> None:
-    # Off by default (the paper); with a weight it is logged from the first step, 0 before
-    # --cost-volume-from and positive after, and weighted into the total.
+    # Off by default (the paper); with a weight it is computed and logged from the step
+    # --cost-volume-from (0-based) on, and weighted into the total.
     assert train_mod.parse_args(["--data", "x"]).cost_volume == 0.0
     for flag in ("--cost-volume -1", "--cost-volume nan", "--cost-volume-planes 1",
                  "--cost-volume-scale 0"):
@@ -167,8 +167,8 @@ def test_cost_volume_target_is_added_from_its_step(tiny, tmp_path, capsys) -> No
         "--cost-volume", "0.5", "--cost-volume-from", "1", "--cost-volume-planes", "4",
         "--log-every", "1")))
     rows = [r for r in _history(out) if "cost_volume" in r]
-    assert [r["step"] for r in rows] == [1, 2, 3]
-    assert rows[0]["cost_volume"] == 0.0 and all(r["cost_volume"] > 0 for r in rows[1:])
+    assert [r["step"] for r in rows] == [2, 3]
+    assert all(r["cost_volume"] > 0 for r in rows)
     # The same batch with and without it: the total differs by exactly the weighted target.
     args = train_mod.parse_args(_args(tiny["dump"], out, "--no-augment"))
     batch = train_mod.collate([train_mod.build_dataset(args)[i] for i in (0, 1)])

@@ -712,8 +712,6 @@ class Trainer:
         weight = a.cost_volume if step >= a.cost_volume_from else 0.0
         losses = forward_losses(self.net, cfg, batch, weight, a.cost_volume_planes,
                                 a.cost_volume_scale)
-        if a.cost_volume > 0 and "cost_volume" not in losses:
-            losses["cost_volume"] = torch.zeros((), device=losses["total"].device)
         self.optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         max_norm = a.clip_grad if a.clip_grad > 0 else math.inf
