@@ -107,6 +107,15 @@ class ObjectiveConfig:
             of the mean of the two pairs (the paper's, the default ``False``). A pixel counts
             where either source is valid; the composite mask (``use_mask``) is then computed
             from the minimum error. The depth terms keep their per-pair masks.
+        shared_valid: count a target pixel in either pair's photometric and depth terms only
+            where it is valid in *both* sources (the paper, the default ``False``: each pair
+            over its own valid pixels). In forward motion the source ahead loses the image
+            borders — near, fast-moving pixels — that the source behind keeps, so with
+            per-pair masks the two steps are fitted to different pixels, and a depth error
+            that grows with distance lengthens or shortens one step against the other. (On a
+            clean synthetic drive with the depth distorted to ``D**0.8`` and ``D**1.25``, the
+            optimal ratio of the forward to the backward step moved 2.5 times as far with
+            per-pair masks.) The scale ratio of the depth terms keeps each warp's own mask.
 
     Example:
         >>> from dataclasses import replace
@@ -138,6 +147,7 @@ class ObjectiveConfig:
     normalize_depth: bool = True
     min_reprojection: bool = False
     multiview_depth_part: bool = True
+    shared_valid: bool = False
 
     def __post_init__(self) -> None:
         for name in ("alpha", "beta", "gamma_epipolar", "gamma_reprojection", "mu_depth",
@@ -159,9 +169,10 @@ class ObjectiveConfig:
         check_choice(self.ssim_padding, "ssim_padding", ("reflect", "valid"))
         check_choice(self.epipolar_units, "epipolar_units", ("pixel", "calibrated"))
         check_choice(self.depth_variant, "depth_variant", ("mean_aligned", "projected"))
-        if not isinstance(self.multiview_depth_part, bool):
-            raise TypeError(f"multiview_depth_part: expected a bool, got "
-                            f"{type(self.multiview_depth_part).__name__}")
+        for name in ("multiview_depth_part", "shared_valid"):
+            if not isinstance(getattr(self, name), bool):
+                raise TypeError(f"{name}: expected a bool, got "
+                                f"{type(getattr(self, name)).__name__}")
 
     @property
     def uses_matches(self) -> bool:
@@ -396,21 +407,11 @@ def _mean_of_pairs(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def _pair_terms(
-    config: ObjectiveConfig,
-    target: torch.Tensor,
-    d_target: torch.Tensor,
-    image: torch.Tensor,
-    depth: torch.Tensor | None,
-    T_st: torch.Tensor,
-    K: torch.Tensor,
-    border: torch.Tensor | None,
-    targets: _Targets,
-) -> tuple[dict[str, torch.Tensor], _View]:
-    """One source frame: its warp (Eq. 1) and the terms that reuse it, ``pixel`` and ``ssim``
+    config: ObjectiveConfig, d_target: torch.Tensor, view: _View, targets: _Targets
+) -> dict[str, torch.Tensor]:
+    """One source frame's terms from its synthesised view, ``pixel`` and ``ssim``
     (Eqs. 2, 3, 5; left to `_min_over_sources` with ``min_reprojection``), the scale ratio
-    ``ratio`` (when ``depth`` is given) and ``depth`` (Eq. 8)."""
-    moments = targets.moments[1, config.ssim_padding]
-    view = _synthesize(config, target, d_target, image, depth, T_st, K, border, moments)
+    ``ratio`` (when the view has a depth) and ``depth`` (Eq. 8)."""
     terms: dict[str, torch.Tensor] = {}
     if not config.min_reprojection or config.use_depth_consistency:
         mask = _photometric_mask(config, view, targets.magnitude)
@@ -424,7 +425,7 @@ def _pair_terms(
                 d_target, view.depth, mask, variant=config.depth_variant,
                 projected_depth=view.projected_depth, scale=terms["ratio"],
             )  # fmt: skip
-    return terms, view
+    return terms
 
 
 def _view_synthesis_terms(
@@ -442,11 +443,16 @@ def _view_synthesis_terms(
     frame 2, shared with the re-projection term)."""
     target = images[:, 1]
     need_depth = config.use_depth_consistency or config.use_multiview
-    (one, view_1), (three, view_3) = (
-        _pair_terms(config, target, d_target, images[:, k], depths[:, k] if need_depth else None,
-                    T, K, border, targets)
+    moments = targets.moments[1, config.ssim_padding]
+    view_1, view_3 = (
+        _synthesize(config, target, d_target, images[:, k], depths[:, k] if need_depth else None,
+                    T, K, border, moments)
         for k, T in zip((0, 2), poses, strict=True)
     )  # fmt: skip
+    if config.shared_valid:
+        both = view_1.usable & view_3.usable
+        view_1, view_3 = view_1._replace(usable=both), view_3._replace(usable=both)
+    one, three = (_pair_terms(config, d_target, v, targets) for v in (view_1, view_3))
     terms = {name: _mean_of_pairs(one[name], three[name]) for name in one if name != "ratio"}
     if config.min_reprojection:
         terms["pixel"], terms["ssim"] = _min_over_sources(config, [view_1, view_3],

@@ -219,25 +219,25 @@ EQUIVALENT: dict[str, str] = {
     # align_corners=False at scale 1 samples each pixel's centre with weights exactly 1 and 0,
     # the identity for finite depths (value and gradient); judged, not proven, for non-finite
     # ones, where 0 * inf would spread a NaN to the neighbours
-    "geomloss/objective.py:327:19: - -> ": "resizing an H x W map to H x W is the identity",
-    "geomloss/objective.py:327:20: 2 -> 3": "resizing an H x W map to H x W is the identity",
+    "geomloss/objective.py:338:19: - -> ": "resizing an H x W map to H x W is the identity",
+    "geomloss/objective.py:338:20: 2 -> 3": "resizing an H x W map to H x W is the identity",
     # objective._smooth_term: the (B, 1, h, w) depth and the (B, 3, H, W) image are both 4-d,
     # so shape[2:] is shape[-2:]; with shape[-3:] on either side the test is always true and an
     # image already h x w is area-resized to its own size, each output pixel the mean of exactly
     # its own input pixel (the identity, value and gradient)
-    "geomloss/objective.py:492:19: - -> ": "shape[2:] of the 4-d depth is shape[-2:]",
-    "geomloss/objective.py:492:20: 2 -> 3": "area-resizing an h x w image to h x w is the identity",
-    "geomloss/objective.py:492:40: - -> ": "shape[2:] of the 4-d image is shape[-2:]",
-    "geomloss/objective.py:492:41: 2 -> 3": "area-resizing an h x w image to h x w is the identity",
-    "geomloss/objective.py:493:55: - -> ": "shape[2:] of the 4-d depth is shape[-2:]",
+    "geomloss/objective.py:498:19: - -> ": "shape[2:] of the 4-d depth is shape[-2:]",
+    "geomloss/objective.py:498:20: 2 -> 3": "area-resizing an h x w image to h x w is the identity",
+    "geomloss/objective.py:498:40: - -> ": "shape[2:] of the 4-d image is shape[-2:]",
+    "geomloss/objective.py:498:41: 2 -> 3": "area-resizing an h x w image to h x w is the identity",
+    "geomloss/objective.py:499:55: - -> ": "shape[2:] of the 4-d depth is shape[-2:]",
     # smoothness_loss divides the disparity by its per-image mean (Eq. 4), so 2/D and 1/D give
     # the same term up to rounding
-    "geomloss/objective.py:494:27: 1.0 -> 2.0": "the smoothness of a mean-normalised 2/D is 1/D's",
+    "geomloss/objective.py:500:27: 1.0 -> 2.0": "the smoothness of a mean-normalised 2/D is 1/D's",
     # snippet_losses: `assert matches is not None and matches_valid is not None` only narrows
     # the types; _check_inputs has already refused a configuration that uses matches without
     # both (tests: "matches: required"), so the `or` assert passes whenever the `and` one does
-    "geomloss/objective.py:584:39: and -> or": "an assert that _check_inputs already guarantees",
-    "geomloss/objective.py:594:35: and -> or": "an assert that _check_inputs already guarantees",
+    "geomloss/objective.py:590:39: and -> or": "an assert that _check_inputs already guarantees",
+    "geomloss/objective.py:600:35: and -> or": "an assert that _check_inputs already guarantees",
 }
 
 

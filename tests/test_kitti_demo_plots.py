@@ -177,3 +177,9 @@ def test_demo_settings_reach_the_trainer(tmp_path: Path) -> None:
     cmd = demo.train_command(on, "mask", tmp_path / "dump", tmp_path / "run")
     assert train_mod.objective_config(train_mod.parse_args(cmd[3:])).multiview_depth_part
     assert train_mod.objective_config(train_mod.parse_args(["--data", "x"])).multiview_depth_part
+    # the valid mask reaches train as asked
+    for choice in ("own", "shared"):
+        args = demo._parser().parse_args(["--valid-mask", choice])
+        cmd = demo.train_command(args, "baseline", tmp_path / "dump", tmp_path / "run")
+        cfg = train_mod.objective_config(train_mod.parse_args(cmd[3:]))
+        assert cfg.shared_valid == (choice == "shared")

@@ -116,6 +116,17 @@ def test_multiview_depth_reaches_every_stage() -> None:
         train_mod.parse_args(["--data", "x", "--multiview-depth", "no"])
 
 
+def test_valid_mask_reaches_every_stage() -> None:
+    a = train_mod.parse_args(["--data", "x", "--config", "mask", "--steps", "8",
+                              "--pretrain-steps", "2", "--valid-mask", "shared"])
+    assert {train_mod.stage_config(a, i)[1].shared_valid for i in range(8)} == {True}
+    a = train_mod.parse_args(["--data", "x", "--config", "baseline", "--valid-mask", "own"])
+    assert not train_mod.objective_config(a).shared_valid
+    assert not train_mod.objective_config(train_mod.parse_args(["--data", "x"])).shared_valid
+    with pytest.raises(SystemExit):
+        train_mod.parse_args(["--data", "x", "--valid-mask", "both"])
+
+
 def test_alpha_reaches_every_stage() -> None:
     a = train_mod.parse_args(["--data", "x", "--config", "mask", "--steps", "8",
                               "--alpha", "0.85"])
@@ -532,7 +543,8 @@ def test_run_folder_records_settings(two_steps) -> None:
                                     ("--num-scales", "2"), ("--resnet", "34"),
                                     ("--config", "epipolar"), ("--depth-output", "log"),
                                     ("--depth-variant", "projected"),
-                                    ("--multiview-depth", "off")])
+                                    ("--multiview-depth", "off"),
+                                    ("--valid-mask", "shared")])
 def test_resume_refuses_changed_settings(tiny, two_steps, tmp_path, change) -> None:
     out = _copy(two_steps, tmp_path)
     before = (out / "history.jsonl").read_text()

@@ -122,6 +122,34 @@ def test_ssim_shortens_the_forward_step(clean_small: Path) -> None:
     assert ssim < l1 - 0.02 and abs(l1 - 1.0) < 0.02, (ssim, l1)
 
 
+def test_shared_valid_mask_keeps_the_step_ratio_from_depth_errors(clean_small: Path) -> None:
+    """Pinned from the study: with a depth whose error grows with distance (``D**0.8`` and
+    ``D**1.25``, mean kept) the optimal ratio of the forward to the backward step moves more
+    than twice as far with each pair over its own valid pixels as with the pixels valid in both
+    (``shared_valid``): the frame ahead loses the near image borders, so the two steps are
+    fitted to different depths. (Measured on snippets 3 and 7, L1 only: the ratio to the truth's
+    moves by 0.036 between the two distortions with per-pair masks, by 0.014 with the shared
+    one.)"""
+    s = load_snippets(clean_small, [3, 7])
+    true = s["depths"]
+
+    def ratio(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        return b[:, :3, 3].norm(dim=1) / a[:, :3, 3].norm(dim=1)
+
+    def spread(shared: bool) -> float:
+        found = []
+        for gamma in (0.8, 1.25):
+            d = true**gamma
+            config = replace(ABLATIONS["baseline"], alpha=1.0, shared_valid=shared)
+            T_12, T_32 = free_poses({**s, "depths": d * (true.mean() / d.mean())}, config,
+                                    s["T_12"], s["T_32"], steps=200)
+            found.append(float((ratio(T_12, T_32) / ratio(s["T_12"], s["T_32"])).mean()))
+        return found[1] - found[0]
+
+    own, shared = spread(False), spread(True)
+    assert own > 1.5 * shared > 0, (own, shared)
+
+
 def _normalised_truth(s: dict[str, torch.Tensor]) -> tuple[torch.Tensor, ...]:
     """The target's true depth and the true poses in the normalised objective's unit (the
     target's mean depth)."""

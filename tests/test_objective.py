@@ -593,12 +593,14 @@ def test_min_reprojection_of_two_identical_sources_is_their_mean() -> None:
             torch.testing.assert_close(low[key], mean[key], rtol=1e-12, atol=0)
 
 
-def test_min_reprojection_gradcheck_and_float32_gradients() -> None:
-    images, depths, T_12, T_32, K, matches, valid = _inputs(46, B=1, N=4)
+def _gradcheck_and_float32_gradients(config: ObjectiveConfig, seed: int, shift: float) -> None:
+    """float64 gradcheck of the total through depth and both poses, and its float32 gradient
+    finite and close to float64's (``shift``: added to frame 3's x translation)."""
+    images, depths, T_12, T_32, K, matches, valid = _inputs(seed, B=1, N=4)
     images = images[..., :8, :9].contiguous()
     depths = depths[..., :8, :9].contiguous().requires_grad_()
-    config = replace(ABLATIONS["baseline"], min_reprojection=True)
-    vec = (0.05 * torch.randn(2, 6, dtype=torch.float64, generator=torch.Generator().manual_seed(2)))
+    vec = 0.05 * torch.randn(2, 6, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+    vec[1, 0] += shift
     vec.requires_grad_()
 
     def total(d: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
@@ -617,3 +619,62 @@ def test_min_reprojection_gradcheck_and_float32_gradients() -> None:
     torch.testing.assert_close(grads[torch.float32].double(), grads[torch.float64],
                                atol=1e-5, rtol=1e-3)
 
+
+def test_min_reprojection_gradcheck_and_float32_gradients() -> None:
+    _gradcheck_and_float32_gradients(replace(ABLATIONS["baseline"], min_reprojection=True), 46,
+                                     0.0)
+
+
+
+# ----------------------------------------------------------------------------- shared_valid
+@pytest.mark.parametrize("name", ["baseline", "depth_consistency", "mask"])
+@pytest.mark.parametrize("min_reprojection", [False, True])
+@settings(max_examples=3, deadline=None)
+@given(seed=st.integers(0, 2**16))
+def test_shared_valid_matches_numpy_reference(name: str, min_reprojection: bool,
+                                              seed: int) -> None:
+    config = replace(ABLATIONS[name], shared_valid=True, min_reprojection=min_reprojection)
+    images, depths, T_12, T_32, K, matches, valid = _inputs(seed)
+    T_32 = T_32.clone()
+    T_32[:, 0, 3] += 0.4  # frame 3 loses pixels of the target that frame 1 keeps
+    terms = snippet_losses(config, images, depths, T_12, T_32, K, matches, valid)
+    ref = objective_ref(*_np(images, depths, T_12, T_32, K),
+                        matches.numpy() if config.uses_matches else None, valid.numpy(),
+                        set(config.weights()), config.use_mask, min_reprojection=min_reprojection,
+                        shared_valid=True)
+    assert set(terms) == set(ref)
+    for key, value in ref.items():
+        assert terms[key].item() == pytest.approx(value, rel=1e-9, abs=1e-12), key
+
+
+def test_shared_valid_is_off_by_default_and_moves_only_the_masked_terms() -> None:
+    assert not ObjectiveConfig().shared_valid
+    images, depths, T_12, T_32, K, matches, valid = _inputs(47)
+    T_32 = T_32.clone()
+    T_32[:, 0, 3] += 0.4
+    own = snippet_losses(ObjectiveConfig(), images, depths, T_12, T_32, K, matches, valid)
+    shared = snippet_losses(replace(ObjectiveConfig(), shared_valid=True), images, depths, T_12,
+                            T_32, K, matches, valid)
+    for key in ("smooth", "epipolar", "reprojection", "multiview"):
+        assert torch.equal(own[key], shared[key]), key
+    for key in ("pixel", "ssim", "depth"):
+        assert not torch.equal(own[key], shared[key]), key
+    # where both warps keep every pixel the option changes nothing, bit for bit
+    inputs = _inputs(48)
+    still = T_12.new_tensor(np.eye(4)).expand(2, 4, 4)
+    a = snippet_losses(ObjectiveConfig(), inputs[0], inputs[1], still, still, *inputs[4:])
+    b = snippet_losses(replace(ObjectiveConfig(), shared_valid=True), inputs[0], inputs[1],
+                       still, still, *inputs[4:])
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+
+
+def test_shared_valid_is_a_bool() -> None:
+    for bad in (1, "True", None):
+        with pytest.raises(TypeError, match=r"^shared_valid: expected a bool, got "):
+            ObjectiveConfig(shared_valid=bad)  # type: ignore[arg-type]
+
+
+def test_shared_valid_gradcheck_and_float32_gradients() -> None:
+    # frame 3 shifted sideways: it loses a border column that frame 1 keeps
+    _gradcheck_and_float32_gradients(replace(ABLATIONS["baseline"], shared_valid=True), 49, 0.3)

@@ -139,6 +139,7 @@ def train_command(args: argparse.Namespace, config: str, dump: Path, run: Path) 
            "--depth-downsample", str(args.depth_downsample), "--flip", args.flip,
            "--depth-variant", args.depth_variant, "--alpha", str(args.alpha),
            "--beta", str(args.beta), "--multiview-depth", args.multiview_depth,
+           "--valid-mask", args.valid_mask,
            "--ema", str(args.ema), "--cost-volume", str(args.cost_volume),
            "--cost-volume-planes", str(args.cost_volume_planes),
            "--cost-volume-scale", str(args.cost_volume_scale)]
@@ -494,6 +495,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--multiview-depth", default="off", choices=("on", "off"),
                    help="the depth part of the full objective's multi-view term (Eq. 9; the "
                    "paper: on; it costs the full objective its depth here)")
+    p.add_argument("--valid-mask", default="own", choices=("own", "shared"),
+                   help="pixels of each pair's photometric terms: each warp's valid ones (the "
+                   "paper) or those valid in both warps (train --valid-mask)")
     p.add_argument("--flip", default="none", choices=("image-centre", "principal-point", "none"),
                    help="horizontal flip augmentation of the training snippets (train --flip)")
     p.add_argument("--ema", type=float, default=0.0,
@@ -560,6 +564,7 @@ def _write_report(args: argparse.Namespace, out: Path, results: dict[str, dict],
                f"ResNet-{args.resnet}, batch {args.batch_size}, {args.steps} steps per run, "
                f"{args.num_scales} scales, flip {args.flip}, depth terms {args.depth_variant}, "
                f"multi-view depth part {args.multiview_depth}, "
+               + (f"valid mask {args.valid_mask}, " if args.valid_mask != "own" else "") +
                f"L1 weight {args.alpha:g}, smoothness {args.beta:g}, pose net {args.pose_net}, "
                + (f"cost volume {args.cost_volume:g} x {args.cost_volume_planes} planes "
                   f"/{args.cost_volume_scale}, "

@@ -103,7 +103,7 @@ SETTINGS = (
     "lr_decay", "beta1", "beta2", "resnet", "pretrained", "pose_channels", "pose_net",
     "rotation",
     "min_depth", "max_depth", "depth_output", "depth_downsample", "pose_scale", "num_scales",
-    "alpha", "beta", "depth_variant", "multiview_depth", "seed",
+    "alpha", "beta", "depth_variant", "multiview_depth", "valid_mask", "seed",
     "clip_grad", "no_augment", "flip", "ema",
     "cost_volume", "cost_volume_planes", "cost_volume_scale", "cost_volume_from",
 )
@@ -210,6 +210,10 @@ def _objective_flags(g: argparse._ArgumentGroup) -> None:
     g.add_argument("--multiview-depth", default=None, choices=("on", "off"),
                    help="the depth part of the multi-view term, Eq. 9 (default: the "
                    "configuration's, the paper's on; off: its photometric part only)")
+    g.add_argument("--valid-mask", default=None, choices=("own", "shared"),
+                   help="pixels of each pair's photometric and depth terms (default: the "
+                   "configuration's, the paper's own: each warp's valid pixels; shared: the "
+                   "pixels valid in both warps, so that both steps are fitted to the same pixels)")
     g.add_argument("--cost-volume", type=float, default=0.0, metavar="WEIGHT",
                    help="weight of a plane-sweep target for the depth network under the pose "
                    "network's own poses (examples.kitti.cost_volume; 0: off, the paper)")
@@ -309,7 +313,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 def objective_config(args: argparse.Namespace) -> ObjectiveConfig:
     """The ablation row ``--config`` (with ``--num-scales``, ``--alpha``, ``--beta``,
-    ``--depth-variant``, ``--multiview-depth``)."""
+    ``--depth-variant``, ``--multiview-depth``, ``--valid-mask``)."""
     cfg = ABLATIONS[args.config]
     if getattr(args, "num_scales", None):
         cfg = dataclasses.replace(cfg, num_scales=args.num_scales)
@@ -321,6 +325,8 @@ def objective_config(args: argparse.Namespace) -> ObjectiveConfig:
         cfg = dataclasses.replace(cfg, depth_variant=args.depth_variant)
     if getattr(args, "multiview_depth", None) is not None:
         cfg = dataclasses.replace(cfg, multiview_depth_part=args.multiview_depth == "on")
+    if getattr(args, "valid_mask", None) is not None:
+        cfg = dataclasses.replace(cfg, shared_valid=args.valid_mask == "shared")
     return cfg
 
 

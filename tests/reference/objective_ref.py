@@ -56,6 +56,7 @@ def objective_ref(
     normalize: bool = True,
     min_reprojection: bool = False,
     multiview_depth_part: bool = True,
+    shared_valid: bool = False,
 ) -> dict[str, float]:
     """images (B,3,C,H,W), depths (B,3,1,H,W), T (B,4,4), K (B,3,3), matches (B,2,N,4).
 
@@ -64,6 +65,8 @@ def objective_ref(
     error at each pixel (looked up pixel by pixel; frame 1 on ties), over the pixels where
     either source is valid (times the composite mask of the minimum error with ``use_mask``).
     ``multiview_depth_part``: keep the depth difference in the multi-view error (Eq. 9).
+    ``shared_valid``: the photometric and depth terms of both pairs over the pixels valid in
+    both warps (the scale ratios keep each warp's own valid pixels).
     """
     B = images.shape[0]
     if normalize:
@@ -73,7 +76,7 @@ def objective_ref(
                 depths[b, f] = depths[b, f] / np.mean(depths[b, f])
     target, d_t = images[:, 1], depths[:, 1]
     out = {"pixel": 0.0, "ssim": 0.0, "depth": 0.0}
-    ratios, per_pair = [], []
+    ratios, per_pair, warped = [], [], []
     for k, (src, T) in enumerate(((0, T_12), (2, T_32))):
         l1 = np.zeros((B, 1) + target.shape[2:])
         ds = np.zeros_like(l1)
@@ -87,13 +90,17 @@ def objective_ref(
             ds[b, 0] = cr.photometric_ref(target[b], w[:C], alpha=0.0)
             wd[b, 0] = w[C]
             valid_px[b, 0] = v
-        mask = valid_px
+        warped.append((l1, ds, wd, valid_px))
+    both = warped[0][3] & warped[1][3]
+    for l1, ds, wd, valid_px in warped:
+        usable = both if shared_valid else valid_px
+        mask = usable
         if use_mask:
             error = 0.15 * l1 + 0.85 * ds
-            mask = mr.composite_mask_ref(error, target, valid_px)
+            mask = mr.composite_mask_ref(error, target, usable)
         out["pixel"] += masked_mean(l1, mask) / 2
         out["ssim"] += masked_mean(ds, mask) / 2
-        per_pair.append((l1, ds, valid_px))
+        per_pair.append((l1, ds, usable))
         ratio = cr.scale_ratio_ref(d_t, wd, valid_px)
         ratios.append(ratio)
         loss, _ = cr.depth_consistency_ref(d_t, wd, mask, scale=ratio)
