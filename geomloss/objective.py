@@ -108,8 +108,8 @@ class ObjectiveConfig:
             where either source is valid; the composite mask (``use_mask``) is then computed
             from the minimum error. The depth terms keep their per-pair masks.
         shared_valid: count a target pixel in either pair's photometric and depth terms only
-            where it is valid in *both* sources (the paper, the default ``False``: each pair
-            over its own valid pixels). In forward motion the source ahead loses the image
+            where it is valid in *both* sources (``False``, the default and the paper: each
+            pair over its own valid pixels). In forward motion the source ahead loses the image
             borders — near, fast-moving pixels — that the source behind keeps, so with
             per-pair masks the two steps are fitted to different pixels, and a depth error
             that grows with distance lengthens or shortens one step against the other. (On a
@@ -523,9 +523,9 @@ def snippet_losses(
 
     * ``pixel``, ``ssim``: masked means of ``mean_c|Ĩ − I|`` and of
       ``clamp((1 − SSIM)/2, 0, 1)`` (Eqs. 2–3, 5; ``ssim`` is the dissimilarity term) over the
-      warp's ``valid`` mask, times the composite mask (computed per pair from that pair's
-      photometric error) when ``use_mask``; with ``min_reprojection`` the per-pixel minimum
-      over the two sources instead of their mean;
+      warp's ``valid`` mask (both warps' with ``shared_valid``), times the composite mask
+      (computed per pair from that pair's photometric error) when ``use_mask``; with
+      ``min_reprojection`` the per-pixel minimum over the two sources instead of their mean;
     * ``smooth``: edge-aware smoothness of the target's mean-normalised disparity (Eq. 4);
     * ``epipolar``: symmetric epipolar distance of the valid matches (Eq. 6, corrected);
     * ``reprojection``: pixel re-projection error of the valid matches through the target
