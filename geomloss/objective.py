@@ -445,13 +445,12 @@ def _view_synthesis_terms(
     need_depth = config.use_depth_consistency or config.use_multiview
     moments = targets.moments[1, config.ssim_padding]
 
-    def synthesize(k: int) -> _View:
+    def synthesize(k: int, T_st: torch.Tensor) -> _View:
         return _synthesize(config, target, d_target, images[:, k],
-                           depths[:, k] if need_depth else None, poses[k // 2], K, border,
-                           moments)
+                           depths[:, k] if need_depth else None, T_st, K, border, moments)
 
     if config.shared_valid:
-        view_1, view_3 = synthesize(0), synthesize(2)
+        view_1, view_3 = synthesize(0, poses[0]), synthesize(2, poses[1])
         both = view_1.usable & view_3.usable
         view_1, view_3 = view_1._replace(usable=both), view_3._replace(usable=both)
         one, three = (_pair_terms(config, d_target, v, targets) for v in (view_1, view_3))
@@ -459,9 +458,9 @@ def _view_synthesis_terms(
         # One pair after the other: the order in which autograd sums the target depth's
         # gradient over its uses, and so a training run's numbers, stay those of earlier
         # releases bit for bit.
-        view_1 = synthesize(0)
+        view_1 = synthesize(0, poses[0])
         one = _pair_terms(config, d_target, view_1, targets)
-        view_3 = synthesize(2)
+        view_3 = synthesize(2, poses[1])
         three = _pair_terms(config, d_target, view_3, targets)
     terms = {name: _mean_of_pairs(one[name], three[name]) for name in one if name != "ratio"}
     if config.min_reprojection:

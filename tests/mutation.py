@@ -225,19 +225,19 @@ EQUIVALENT: dict[str, str] = {
     # so shape[2:] is shape[-2:]; with shape[-3:] on either side the test is always true and an
     # image already h x w is area-resized to its own size, each output pixel the mean of exactly
     # its own input pixel (the identity, value and gradient)
-    "geomloss/objective.py:508:19: - -> ": "shape[2:] of the 4-d depth is shape[-2:]",
-    "geomloss/objective.py:508:20: 2 -> 3": "area-resizing an h x w image to h x w is the identity",
-    "geomloss/objective.py:508:40: - -> ": "shape[2:] of the 4-d image is shape[-2:]",
-    "geomloss/objective.py:508:41: 2 -> 3": "area-resizing an h x w image to h x w is the identity",
-    "geomloss/objective.py:509:55: - -> ": "shape[2:] of the 4-d depth is shape[-2:]",
+    "geomloss/objective.py:507:19: - -> ": "shape[2:] of the 4-d depth is shape[-2:]",
+    "geomloss/objective.py:507:20: 2 -> 3": "area-resizing an h x w image to h x w is the identity",
+    "geomloss/objective.py:507:40: - -> ": "shape[2:] of the 4-d image is shape[-2:]",
+    "geomloss/objective.py:507:41: 2 -> 3": "area-resizing an h x w image to h x w is the identity",
+    "geomloss/objective.py:508:55: - -> ": "shape[2:] of the 4-d depth is shape[-2:]",
     # smoothness_loss divides the disparity by its per-image mean (Eq. 4), so 2/D and 1/D give
     # the same term up to rounding
-    "geomloss/objective.py:510:27: 1.0 -> 2.0": "the smoothness of a mean-normalised 2/D is 1/D's",
+    "geomloss/objective.py:509:27: 1.0 -> 2.0": "the smoothness of a mean-normalised 2/D is 1/D's",
     # snippet_losses: `assert matches is not None and matches_valid is not None` only narrows
     # the types; _check_inputs has already refused a configuration that uses matches without
     # both (tests: "matches: required"), so the `or` assert passes whenever the `and` one does
-    "geomloss/objective.py:600:39: and -> or": "an assert that _check_inputs already guarantees",
-    "geomloss/objective.py:610:35: and -> or": "an assert that _check_inputs already guarantees",
+    "geomloss/objective.py:599:39: and -> or": "an assert that _check_inputs already guarantees",
+    "geomloss/objective.py:609:35: and -> or": "an assert that _check_inputs already guarantees",
 }
 
 

@@ -125,6 +125,13 @@ def test_valid_mask_reaches_every_stage() -> None:
     assert not train_mod.objective_config(train_mod.parse_args(["--data", "x"])).shared_valid
     with pytest.raises(SystemExit):
         train_mod.parse_args(["--data", "x", "--valid-mask", "both"])
+    # a run recorded before the flag existed resumes under the demo's explicit "own", not "shared"
+    a = train_mod.parse_args(["--data", "x", "--out", "y", "--valid-mask", "own"])
+    saved = {k: v for k, v in train_mod.settings(a).items() if k != "valid_mask"}
+    train_mod._check_settings(saved, a, "old.pt")
+    shared = train_mod.parse_args(["--data", "x", "--out", "y", "--valid-mask", "shared"])
+    with pytest.raises(UserError, match="--valid-mask own -> shared"):
+        train_mod._check_settings(saved, shared, "old.pt")
 
 
 def test_alpha_reaches_every_stage() -> None:

@@ -210,10 +210,12 @@ def _objective_flags(g: argparse._ArgumentGroup) -> None:
     g.add_argument("--multiview-depth", default=None, choices=("on", "off"),
                    help="the depth part of the multi-view term, Eq. 9 (default: the "
                    "configuration's, the paper's on; off: its photometric part only)")
-    g.add_argument("--valid-mask", default=None, choices=("own", "shared"),
-                   help="pixels of each pair's photometric and depth terms (default: the "
-                   "configuration's, the paper's own: each warp's valid pixels; shared: the "
-                   "pixels valid in both warps, so that both steps are fitted to the same pixels)")
+    # Default "own", not None: no ablation row shares the mask, and a run from before this flag
+    # (no "valid_mask" in its settings) then resumes under the demo's explicit "own".
+    g.add_argument("--valid-mask", default="own", choices=("own", "shared"),
+                   help="pixels of each pair's photometric and depth terms: own (the paper): "
+                   "each warp's valid pixels; shared: the pixels valid in both warps, so that "
+                   "both steps are fitted to the same pixels")
     g.add_argument("--cost-volume", type=float, default=0.0, metavar="WEIGHT",
                    help="weight of a plane-sweep target for the depth network under the pose "
                    "network's own poses (examples.kitti.cost_volume; 0: off, the paper)")
